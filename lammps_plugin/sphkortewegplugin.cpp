@@ -1,0 +1,33 @@
+/* Registration of the styles of this plugin with LAMMPS (plugin API v1/v2).
+   LAMMPS auto-loads this library from LAMMPS_PLUGIN_PATH, which the lammps wheel
+   fills from the "lammps.plugins" entry point of the pyworkflow package. */
+
+#include "lammpsplugin.h"
+
+#include "pair_sph_korteweg.h"
+
+using namespace LAMMPS_NS;
+
+#ifndef SPHK_LAMMPS_VERSION
+#define SPHK_LAMMPS_VERSION "22 Jul 2025"
+#endif
+
+static Pair *pair_sph_korteweg_creator(LAMMPS *lmp)
+{
+  return new PairSPHKorteweg(lmp);
+}
+
+extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
+{
+  lammpsplugin_t plugin;
+  auto register_plugin = (lammpsplugin_regfunc) regfunc;
+
+  plugin.version = SPHK_LAMMPS_VERSION;
+  plugin.style = "pair";
+  plugin.name = "sph/korteweg";
+  plugin.info = "Korteweg SPH free-energy pair style with SDPD friction and noise";
+  plugin.author = "pyworkflow developers";
+  plugin.creator.v1 = (lammpsplugin_factory1 *) &pair_sph_korteweg_creator;
+  plugin.handle = handle;
+  (*register_plugin)(&plugin, lmp);
+}

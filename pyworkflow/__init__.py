@@ -1,0 +1,29 @@
+"""pyworkflow: minimum action paths of the liquid-vapor transition in fluctuating SPH.
+
+Importing this package makes ``lammps.lammps()`` usable: it loads the ``mpich``
+wheel's libmpi into the process with global symbols (liblammps is linked against
+it).  It does not initialize MPI: LAMMPS (or mpi4py, if the caller imports it)
+does that.  The ``sph/korteweg`` plugin is found by LAMMPS through the
+``lammps.plugins`` entry point (see :mod:`pyworkflow._plugin_path`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+from importlib import metadata
+
+__version__ = "0.1.0"
+
+
+def _load_libmpi() -> None:
+    try:
+        files = metadata.files("mpich") or []
+    except metadata.PackageNotFoundError:  # a system MPI may be used instead
+        return
+    for f in files:
+        if f.name.startswith("libmpi.so.") and f.name[len("libmpi.so."):].isdigit():
+            ctypes.CDLL(str(f.locate()), mode=ctypes.RTLD_GLOBAL)
+            return
+
+
+_load_libmpi()
