@@ -44,16 +44,17 @@ class PairSettings:
     extra: str = ""
 
     def command(self) -> str:
-        parts = [f"pair_style sph/korteweg sigma {self.sigma!r} kappa {self.kappa!r}"]
-        parts.append("fe " + " ".join(str(v) for v in self.fe))
+        """The ``pair_style`` command line."""
+        parts = [f"pair_style sph/korteweg sigma {float(self.sigma)!r} kappa {float(self.kappa)!r}"]
+        parts.append("fe " + " ".join([str(self.fe[0])] + [repr(float(v)) for v in self.fe[1:]]))
         if self.cutoff is not None:
-            parts.append(f"cutoff {self.cutoff!r}")
+            parts.append(f"cutoff {float(self.cutoff)!r}")
         if self.eta is not None:
-            parts.append(f"eta {self.eta[0]!r} {self.eta[1]!r}")
+            parts.append(f"eta {float(self.eta[0])!r} {float(self.eta[1])!r}")
         if self.etarho is not None:
-            parts.append(f"etarho {self.etarho[0]!r} {self.etarho[1]!r}")
+            parts.append(f"etarho {float(self.etarho[0])!r} {float(self.etarho[1])!r}")
         if self.kT > 0:
-            parts.append(f"temp {self.kT!r} seed {int(self.seed)}")
+            parts.append(f"temp {float(self.kT)!r} seed {int(self.seed)}")
         if self.split:
             parts.append("split yes")
         if self.extra:
@@ -92,6 +93,7 @@ class ParticleSystem:
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=float)
+        self.box = tuple(float(b) for b in self.box)
         self.dim = len(self.box)
         if self.dim not in (2, 3):
             raise ValueError(f"box must have 2 or 3 lengths, got {self.box!r}")
@@ -135,9 +137,9 @@ class ParticleSystem:
             f"""
             fix sphk_mass all property/atom rmass ghost yes
             comm_modify vel yes
-            neighbor {self.skin!r} bin
+            neighbor {float(self.skin)!r} bin
             neigh_modify every 1 delay 0 check yes
-            timestep {self.timestep!r}
+            timestep {float(self.timestep)!r}
             thermo_modify norm no
             compute sphk_pea all pe/atom
             """

@@ -1,0 +1,215 @@
+#!/usr/bin/env python
+"""Benchmark of pair sph/korteweg against LAMMPS's pair sdpd/taitwater/isothermal.
+
+Not a test: it prints timings.  Reference set-up (the issue's): an n x n square
+lattice in 2D at spacing 0.5 (box 40 x 40 for n = 80), kernel width sigma = 1.0,
+cutoff 3.0 (= 3 sigma) for both styles, the same neighbor settings (skin 0.3,
+bin, every 1 delay 0 check yes, newton on), the same positions (the lattice with
+a small seeded random displacement), forces only.
+
+Variants, each in a fresh LAMMPS instance:
+  korteweg-cons   sph/korteweg, conservative force only
+  korteweg-fric   + friction (eta)
+  korteweg-full   + friction and noise (temp kT seed N)
+  sdpd            sdpd/taitwater/isothermal (Tait pressure + friction + noise,
+                  Lucy kernel with h = cutoff; atom_style sph)
+
+What is timed (nothing is subtracted):
+  * mode "static" (default): pure force evaluation, `run 0` for set-up, then
+    `run STEPS pre no post yes` without any fix: positions never move, no
+    neighbor-list rebuilds, the force is evaluated every step.
+  * mode "nve": small random velocities, `fix nve` (sph/korteweg) or `fix sph`
+    (sdpd, which integrates its own rho and vest) plus `fix enforce2d`, so the
+    run includes integration, ghost updates and any neighbor rebuilds.
+  "pair" is LAMMPS's Pair timer of the run (for sph/korteweg it includes its own
+  forward/reverse communications inside compute(): ghost masses, densities,
+  coefficients).  "loop" is LAMMPS's Loop time (everything in the run: pair,
+  neighbor, comm, modify, output).  Both are per atom-step, in microseconds,
+  times the number of MPI ranks (core-microseconds; serial by default).  The
+  best of --repeat runs is reported.
+
+Usage:  python analysis/bench_pair.py [--n 80] [--steps 200] [--cutoff 3.0]
+        [--mode static|nve] [--repeat 1] [--plugin-dir DIR]
+Goals (from the issue): korteweg-full <= 1.0 x sdpd, korteweg-cons <= 0.5 x sdpd.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+
+import pyworkflow  # noqa: F401  (loads libmpi before liblammps; plugin entry point)
+import lammps
+
+VARIANTS = ("korteweg-cons", "korteweg-fric", "korteweg-full", "sdpd")
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--n", type=int, default=80, help="lattice points per side (default 80)")
+    p.add_argument("--spacing", type=float, default=0.5, help="lattice spacing (default 0.5)")
+    p.add_argument("--sigma", type=float, default=1.0, help="sph/korteweg sigma (default 1.0)")
+    p.add_argument("--cutoff", type=float, default=3.0,
+                   help="cutoff of both styles, absolute length (default 3.0); sdpd h = cutoff")
+    p.add_argument("--skin", type=float, default=0.3, help="neighbor skin (default 0.3)")
+    p.add_argument("--steps", type=int, default=200, help="timed steps per run (default 200)")
+    p.add_argument("--repeat", type=int, default=1, help="timed runs per variant, best kept")
+    p.add_argument("--mode", choices=("static", "nve"), default="static")
+    p.add_argument("--jitter", type=float, default=0.05,
+                   help="random displacement of the lattice, in units of the spacing")
+    p.add_argument("--variants", default=",".join(VARIANTS),
+                   help="comma-separated subset of " + ",".join(VARIANTS))
+    p.add_argument("--plugin-dir", default=None,
+                   help="load sph/korteweg from the *plugin.so files of this folder instead "
+                        "of the installed one (LAMMPS_PLUGIN_PATH is set to it alone)")
+    a = p.parse_args(argv)
+    bad = [v for v in a.variants.split(",") if v not in VARIANTS]
+    if bad:
+        p.error(f"unknown variant(s) {bad}; choose from {VARIANTS}")
+    return a
+
+
+def common_setup(a, atom_style):
+    L = a.n * a.spacing
+    mass = a.spacing**2  # number density 1/spacing^2 -> mass density ~1
+    # in lj units the lattice scale is a reduced density: 1/spacing^2 in 2D
+    dmax = a.jitter * a.spacing
+    return f"""
+units lj
+dimension 2
+atom_style {atom_style}
+atom_modify map array
+boundary p p p
+newton on
+region box block 0 {L!r} 0 {L!r} -0.5 0.5 units box
+create_box 1 box
+lattice sq {1.0 / a.spacing**2!r} origin 0.5 0.5 0.0
+create_atoms 1 box
+mass 1 {mass!r}
+displace_atoms all random {dmax!r} {dmax!r} 0.0 4711 units box
+neighbor {a.skin!r} bin
+neigh_modify every 1 delay 0 check yes
+comm_modify vel yes
+timestep 0.005
+thermo 0
+"""
+
+
+def korteweg_input(a, variant):
+    mass = a.spacing**2
+    style = (f"pair_style sph/korteweg sigma {a.sigma!r} kappa 0.1 "
+             f"fe doublewell 1.0 0.5 2.0 cutoff {a.cutoff!r}")
+    if variant in ("korteweg-fric", "korteweg-full"):
+        style += " eta 0.1 0.2"
+    if variant == "korteweg-full":
+        style += " temp 0.001 seed 1234"
+    cmds = common_setup(a, "atomic") + f"""
+fix sphk_mass all property/atom rmass ghost yes
+set group all mass {mass!r}
+{style}
+pair_coeff * *
+velocity all create 0.001 8765 dist gaussian mom yes
+"""
+    if a.mode == "nve":
+        cmds += "fix integ all nve\nfix twod all enforce2d\n"
+    return cmds
+
+
+def sdpd_input(a):
+    cmds = common_setup(a, "sph") + f"""
+set group all sph/rho 1.0
+pair_style sdpd/taitwater/isothermal 0.001 0.1 1234
+pair_coeff * * 1.0 1.0 {a.cutoff!r}
+velocity all create 0.001 8765 dist gaussian mom yes
+"""
+    if a.mode == "nve":
+        cmds += "fix integ all sph\nfix twod all enforce2d\n"
+    return cmds
+
+
+LOOP_RE = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+PAIR_RE = re.compile(r"^Pair\s*\|\s*([0-9.eE+-]+)\s*\|\s*([0-9.eE+-]+)\s*\|", re.M)
+NEIGH_RE = re.compile(r"Ave neighs/atom = ([0-9.eE+-]+)")
+
+
+def run_variant(a, variant, logdir):
+    log = os.path.join(logdir, variant.replace("/", "_") + ".log")
+    lmp = lammps.lammps(cmdargs=["-log", log, "-screen", "none", "-nocite"])
+    try:
+        lmp.commands_string(sdpd_input(a) if variant == "sdpd" else korteweg_input(a, variant))
+        lmp.command("run 0 post no")
+        natoms = lmp.get_natoms()
+        for _ in range(a.repeat):
+            lmp.command(f"run {a.steps} pre no post yes")
+        me = lmp.extract_setting("world_rank")
+        lmp.command("log none")  # flush and close the log file
+    finally:
+        lmp.close()
+    if me != 0:
+        return None
+    text = open(log).read()
+    # the runs are the blocks after the set-up run 0; each has one Loop and one Pair line
+    loops = LOOP_RE.findall(text)
+    pairs = PAIR_RE.findall(text)
+    neighs = NEIGH_RE.findall(text)
+    loops, pairs = loops[-a.repeat:], pairs[-a.repeat:]
+    nprocs = int(loops[0][1])
+    norm = 1e6 * nprocs / (natoms * a.steps)
+    return {
+        "pair": min(float(p[1]) for p in pairs) * norm,  # avg over ranks, best run
+        "loop": min(float(lp[0]) for lp in loops) * norm,
+        "nprocs": nprocs,
+        "natoms": natoms,
+        "neighs": float(neighs[-1]) if neighs else float("nan"),
+    }
+
+
+def main(argv=None):
+    a = parse_args(argv)
+    if a.plugin_dir is not None:
+        # importing lammps put the installed plugin folder in LAMMPS_PLUGIN_PATH;
+        # LAMMPS reads it when an instance starts, so replace it now
+        os.environ["LAMMPS_PLUGIN_PATH"] = os.path.abspath(a.plugin_dir)
+    variants = a.variants.split(",")
+    res = {}
+    with tempfile.TemporaryDirectory(prefix="bench_pair_") as d:
+        for v in variants:
+            r = run_variant(a, v, d)
+            if r is not None:
+                res[v] = r
+    if not res:
+        return 0  # not rank 0
+    r0 = next(iter(res.values()))
+    print(f"# {r0['natoms']} atoms ({a.n}x{a.n} square lattice, spacing {a.spacing}, 2D), "
+          f"sigma {a.sigma}, cutoff {a.cutoff}, skin {a.skin}, newton on, mode {a.mode}, "
+          f"{a.steps} steps, best of {a.repeat}, {r0['nprocs']} MPI rank(s)")
+    print("# us/atom-step = time x ranks / (atoms x steps); pair = LAMMPS Pair timer, "
+          "loop = whole run (Loop time)")
+    ref = res.get("sdpd")
+    hdr = f"{'variant':<15} {'neigh/atom':>10} {'pair us':>9} {'loop us':>9} " \
+          f"{'pair/sdpd':>10} {'loop/sdpd':>10}"
+    print(hdr)
+    print("-" * len(hdr))
+    for v, r in res.items():
+        rp = f"{r['pair'] / ref['pair']:10.3f}" if ref else f"{'-':>10}"
+        rl = f"{r['loop'] / ref['loop']:10.3f}" if ref else f"{'-':>10}"
+        print(f"{v:<15} {r['neighs']:10.1f} {r['pair']:9.3f} {r['loop']:9.3f} {rp} {rl}")
+    if ref:
+        goals = []
+        if "korteweg-full" in res:
+            x = res["korteweg-full"]["pair"] / ref["pair"]
+            goals.append(f"full {x:.2f}x sdpd (goal <= 1.0: {'met' if x <= 1.0 else 'NOT met'})")
+        if "korteweg-cons" in res:
+            x = res["korteweg-cons"]["pair"] / ref["pair"]
+            goals.append(f"conservative {x:.2f}x sdpd (goal <= 0.5: "
+                         f"{'met' if x <= 0.5 else 'NOT met'})")
+        if goals:
+            print("# goals (pair timer): " + "; ".join(goals))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""Every bad argument of sph/korteweg stops with a LAMMPS error that names it."""
+
+from __future__ import annotations
+
+import pytest
+
+import pyworkflow  # noqa: F401
+import lammps
+
+GOOD = "sigma 0.6 kappa 1.0 fe doublewell 0.5 1.0 3.0"
+
+
+def box(rmass=True, vel=True):
+    L = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+    L.commands_string(
+        """
+        units lj
+        dimension 2
+        atom_style atomic
+        region b block 0 5 0 5 -0.5 0.5
+        create_box 1 b
+        lattice sq 4.0
+        create_atoms 1 box
+        mass 1 0.25
+        """
+    )
+    if rmass:
+        L.command("fix m all property/atom rmass ghost yes")
+        L.command("set group all mass 0.3")
+    if vel:
+        L.command("comm_modify vel yes")
+    return L
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        ("kappa 1.0 fe doublewell 0.5 1.0 3.0", "missing 'sigma'"),
+        ("sigma -0.6 kappa 1.0 fe doublewell 0.5 1.0 3.0", r"sigma = -0.6 must be > 0"),
+        ("sigma 0 kappa 1.0 fe doublewell 0.5 1.0 3.0", r"sigma = 0 must be > 0"),
+        ("sigma 0.6 fe doublewell 0.5 1.0 3.0", "missing 'kappa'"),
+        ("sigma 0.6 kappa -1 fe doublewell 0.5 1.0 3.0", r"kappa = -1 must be >= 0"),
+        ("sigma 0.6 kappa 1.0", "missing 'fe doublewell"),
+        ("sigma 0.6 kappa 1.0 fe doublewell 0.5 3.0 3.0", r"rho_v = 3.0 must be smaller than liquid density rho_l = 3.0"),
+        ("sigma 0.6 kappa 1.0 fe doublewell 0.5 4.0 3.0", r"rho_v = 4.0 must be smaller"),
+        ("sigma 0.6 kappa 1.0 fe doublewell -0.5 1.0 3.0", r"A = -0.5 must be > 0"),
+        ("sigma 0.6 kappa 1.0 fe doublewell 0.5 1.0", "'fe doublewell' needs 4 value"),
+        ("sigma 0.6 kappa 1.0 fe landau 1 2 3", "unknown free-energy model 'landau'"),
+        ("sigma 0.6 kappa 1.0 fe vdw 1.0 3.0 -0.1", r"b = -0.1 must be > 0"),
+        (GOOD + " cutoff 0.6", r"cutoff = 0.6 must be larger than sigma = 0.6"),
+        (GOOD + " cutoff 0.3", r"cutoff = 0.3 must be larger than sigma"),
+        (GOOD + " eta -1 2", r"eta values -1 2 must be >= 0"),
+        (GOOD + " eta 1 2 temp -0.1 seed 5", r"kT = -0.1 must be >= 0"),
+        (GOOD + " eta 1 2 temp 0.1 seed 0", r"seed = 0 must be a positive integer"),
+        (GOOD + " eta 1 2 temp 0.1 sed 5", r"expected 'temp kT seed N', got 'sed'"),
+        (GOOD + " temp 0.1 seed 5", r"noise \(temp 0.1\) needs friction"),
+        (GOOD + " colour blue", r"unknown keyword 'colour'"),
+        (GOOD + " sigma abc", r"abc"),
+    ],
+)
+def test_bad_pair_style_arguments(args, message):
+    L = box()
+    with pytest.raises(Exception, match=message):
+        L.command(f"pair_style sph/korteweg {args}")
+    L.close()
+
+
+def run_setup(L, args=GOOD):
+    L.command(f"pair_style sph/korteweg {args}")
+    L.command("pair_coeff * *")
+    L.command("run 0")
+
+
+def test_missing_rmass():
+    L = box(rmass=False)
+    with pytest.raises(Exception, match=r"needs per-atom masses \(rmass\)"):
+        run_setup(L)
+    L.close()
+
+
+def test_friction_needs_ghost_velocities():
+    L = box(vel=False)
+    with pytest.raises(Exception, match="comm_modify vel yes"):
+        run_setup(L, GOOD + " eta 1 1")
+    L.close()
+
+
+def test_pair_coeff_takes_only_wildcards():
+    L = box()
+    L.command(f"pair_style sph/korteweg {GOOD}")
+    with pytest.raises(Exception, match=r"must start with \* \*"):
+        L.command("pair_coeff 1 1")
+    with pytest.raises(Exception, match="no other values"):
+        L.command("pair_coeff * * 0.5")
+    L.close()
+
+
+def test_vdw_density_limit_is_reported():
+    L = box()
+    L.command("set group all mass 2.0")
+    with pytest.raises(Exception, match=r"reaches the van der Waals limit 1/b = 5"):
+        run_setup(L, "sigma 0.6 kappa 1.0 fe vdw 1.0 3.0 0.2")
+    L.close()
+
+
+def test_good_arguments_run():
+    L = box()
+    run_setup(L, GOOD + " cutoff 1.2 eta 1 3 temp 0.01 seed 4 split yes")
+    assert L.get_thermo("pe") > 0
+    L.close()
