@@ -24,9 +24,12 @@ What is timed (nothing is subtracted):
   "pair" is LAMMPS's Pair timer of the run (for sph/korteweg it includes its own
   forward/reverse communications inside compute(): ghost masses, densities,
   coefficients).  "loop" is LAMMPS's Loop time (everything in the run: pair,
-  neighbor, comm, modify, output).  Both are per atom-step, in microseconds,
-  times the number of MPI ranks (core-microseconds; serial by default).  The
-  best of --repeat runs is reported.
+  neighbor, comm, modify, output).  Both are wall-clock times, so other jobs on
+  the machine inflate them.  "cpu" is the CPU time the process (rank 0) spent in
+  the whole run (time.process_time), which other jobs inflate much less; with
+  several MPI ranks it includes MPI busy-waiting.  All are per atom-step, in
+  microseconds, times the number of MPI ranks (core-microseconds; serial by
+  default).  The best of --repeat runs is reported.
 
 Usage:  python analysis/bench_pair.py [--n 80] [--steps 200] [--cutoff 3.0]
         [--mode static|nve] [--repeat 1] [--plugin-dir DIR]
@@ -40,6 +43,7 @@ import os
 import re
 import sys
 import tempfile
+import time
 
 import pyworkflow  # noqa: F401  (loads libmpi before liblammps; plugin entry point)
 import lammps
@@ -142,8 +146,11 @@ def run_variant(a, variant, logdir):
         lmp.commands_string(sdpd_input(a) if variant == "sdpd" else korteweg_input(a, variant))
         lmp.command("run 0 post no")
         natoms = lmp.get_natoms()
+        cpu = []
         for _ in range(a.repeat):
+            t0 = time.process_time()
             lmp.command(f"run {a.steps} pre no post yes")
+            cpu.append(time.process_time() - t0)
         me = lmp.extract_setting("world_rank")
         lmp.command("log none")  # flush and close the log file
     finally:
@@ -161,6 +168,7 @@ def run_variant(a, variant, logdir):
     return {
         "pair": min(float(p[1]) for p in pairs) * norm,  # avg over ranks, best run
         "loop": min(float(lp[0]) for lp in loops) * norm,
+        "cpu": min(cpu) * norm,
         "nprocs": nprocs,
         "natoms": natoms,
         "neighs": float(neighs[-1]) if neighs else float("nan"),
@@ -187,27 +195,32 @@ def main(argv=None):
           f"sigma {a.sigma}, cutoff {a.cutoff}, skin {a.skin}, newton on, mode {a.mode}, "
           f"{a.steps} steps, best of {a.repeat}, {r0['nprocs']} MPI rank(s)")
     print("# us/atom-step = time x ranks / (atoms x steps); pair = LAMMPS Pair timer, "
-          "loop = whole run (Loop time)")
+          "loop = whole run (Loop time), cpu = process CPU time of the whole run")
     ref = res.get("sdpd")
-    hdr = f"{'variant':<15} {'neigh/atom':>10} {'pair us':>9} {'loop us':>9} " \
-          f"{'pair/sdpd':>10} {'loop/sdpd':>10}"
+    cols = ("pair", "loop", "cpu")
+    hdr = f"{'variant':<15} {'neigh/atom':>10} " + " ".join(f"{c + ' us':>8}" for c in cols)
+    if ref:
+        hdr += " " + " ".join(f"{c + '/sdpd':>9}" for c in cols)
     print(hdr)
     print("-" * len(hdr))
     for v, r in res.items():
-        rp = f"{r['pair'] / ref['pair']:10.3f}" if ref else f"{'-':>10}"
-        rl = f"{r['loop'] / ref['loop']:10.3f}" if ref else f"{'-':>10}"
-        print(f"{v:<15} {r['neighs']:10.1f} {r['pair']:9.3f} {r['loop']:9.3f} {rp} {rl}")
+        line = f"{v:<15} {r['neighs']:10.1f} " + " ".join(f"{r[c]:8.3f}" for c in cols)
+        if ref:
+            line += " " + " ".join(f"{r[c] / ref[c]:9.3f}" for c in cols)
+        print(line)
     if ref:
-        goals = []
-        if "korteweg-full" in res:
-            x = res["korteweg-full"]["pair"] / ref["pair"]
-            goals.append(f"full {x:.2f}x sdpd (goal <= 1.0: {'met' if x <= 1.0 else 'NOT met'})")
-        if "korteweg-cons" in res:
-            x = res["korteweg-cons"]["pair"] / ref["pair"]
-            goals.append(f"conservative {x:.2f}x sdpd (goal <= 0.5: "
-                         f"{'met' if x <= 0.5 else 'NOT met'})")
-        if goals:
-            print("# goals (pair timer): " + "; ".join(goals))
+        for c in ("pair", "cpu"):
+            goals = []
+            if "korteweg-full" in res:
+                x = res["korteweg-full"][c] / ref[c]
+                goals.append(f"full {x:.2f}x sdpd (goal <= 1.0: "
+                             f"{'met' if x <= 1.0 else 'NOT met'})")
+            if "korteweg-cons" in res:
+                x = res["korteweg-cons"][c] / ref[c]
+                goals.append(f"conservative {x:.2f}x sdpd (goal <= 0.5: "
+                             f"{'met' if x <= 0.5 else 'NOT met'})")
+            if goals:
+                print(f"# goals ({c}): " + "; ".join(goals))
     return 0
 
 

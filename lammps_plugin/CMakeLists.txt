@@ -42,7 +42,8 @@ message(STATUS "LAMMPS headers: ${LAMMPS_HEADER_DIR}")
 
 add_library(sphkortewegplugin MODULE
   sphkortewegplugin.cpp
-  pair_sph_korteweg.cpp)
+  pair_sph_korteweg.cpp
+  fix_shear_forcing.cpp)
 target_include_directories(sphkortewegplugin PRIVATE "${LAMMPS_HEADER_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}")
 target_compile_definitions(sphkortewegplugin PRIVATE LAMMPS_SMALLBIG LAMMPS_LIB_MPI
   SPHK_LAMMPS_VERSION="22 Jul 2025")

@@ -52,6 +52,7 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   split_flag = 0;
 
   nmax = 0;
+  custom_nmax = 0;
   rho = nullptr;
   grad = nullptr;
   acoef = nullptr;
@@ -102,12 +103,27 @@ void PairSPHKorteweg::grow_peratom()
     memory->create(eta_at, nmax, "pair:eta");
     memory->create(phi, nmax, "pair:phi");
   }
+  // custom atom arrays made with Atom::add_custom() are allocated at the atom->nmax
+  // of that moment and not enlarged with it: grow them here (local + ghost)
   int flag, cols;
-  rho = atom->dvector[atom->find_custom("sphk_rho", flag, cols)];
+  const int irho = atom->find_custom("sphk_rho", flag, cols);
+  const int ifc = split_flag ? atom->find_custom("sphk_fc", flag, cols) : -1;
+  const int iff = split_flag ? atom->find_custom("sphk_ff", flag, cols) : -1;
+  const int imu = split_flag ? atom->find_custom("sphk_mu", flag, cols) : -1;
+  if (atom->nmax > custom_nmax) {
+    custom_nmax = atom->nmax;
+    memory->grow(atom->dvector[irho], custom_nmax, "pair:sphk_rho");
+    if (split_flag) {
+      memory->grow(atom->darray[ifc], custom_nmax, 3, "pair:sphk_fc");
+      memory->grow(atom->darray[iff], custom_nmax, 3, "pair:sphk_ff");
+      memory->grow(atom->dvector[imu], custom_nmax, "pair:sphk_mu");
+    }
+  }
+  rho = atom->dvector[irho];
   if (split_flag) {
-    fcons = atom->darray[atom->find_custom("sphk_fc", flag, cols)];
-    ffric = atom->darray[atom->find_custom("sphk_ff", flag, cols)];
-    mu = atom->dvector[atom->find_custom("sphk_mu", flag, cols)];
+    fcons = atom->darray[ifc];
+    ffric = atom->darray[iff];
+    mu = atom->dvector[imu];
   }
 }
 
@@ -583,8 +599,10 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     visc.etamin = eta1 < eta2 ? eta1 : eta2;
   }
 
-  // per-atom storage readable from Python (extract_atom "d_sphk_rho", "d2_sphk_fc", ...)
+  // per-atom storage readable from Python (extract_atom "d_sphk_rho", "d2_sphk_fc", ...),
+  // allocated by add_custom() at the current atom->nmax
   int flag, cols;
+  custom_nmax = atom->nmax;
   if (atom->find_custom("sphk_rho", flag, cols) < 0) atom->add_custom("sphk_rho", 1, 0);
   if (split_flag) {
     if (atom->find_custom("sphk_fc", flag, cols) < 0) atom->add_custom("sphk_fc", 1, 3);

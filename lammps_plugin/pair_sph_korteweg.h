@@ -47,6 +47,7 @@ class PairSPHKorteweg : public Pair {
 
   // per-atom arrays (local + ghost)
   int nmax;
+  int custom_nmax;    // allocated length of the custom atom arrays below
   double *rho;        // density rho_i
   double **grad;      // density gradient g_i
   double *acoef;      // a_i = m_i (p - kappa |g|^2/2) / rho_i^2

@@ -4,6 +4,7 @@
 
 #include "lammpsplugin.h"
 
+#include "fix_shear_forcing.h"
 #include "pair_sph_korteweg.h"
 
 using namespace LAMMPS_NS;
@@ -15,6 +16,11 @@ using namespace LAMMPS_NS;
 static Pair *pair_sph_korteweg_creator(LAMMPS *lmp)
 {
   return new PairSPHKorteweg(lmp);
+}
+
+static Fix *fix_shear_forcing_creator(LAMMPS *lmp, int argc, char **argv)
+{
+  return new FixShearForcing(lmp, argc, argv);
 }
 
 extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
@@ -29,5 +35,11 @@ extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
   plugin.author = "pyworkflow developers";
   plugin.creator.v1 = (lammpsplugin_factory1 *) &pair_sph_korteweg_creator;
   plugin.handle = handle;
+  (*register_plugin)(&plugin, lmp);
+
+  plugin.style = "fix";
+  plugin.name = "shear/forcing";
+  plugin.info = "Shear-flow body force of the extra potential, eq. (17) of the seed";
+  plugin.creator.v2 = (lammpsplugin_factory2 *) &fix_shear_forcing_creator;
   (*register_plugin)(&plugin, lmp);
 }

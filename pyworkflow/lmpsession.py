@@ -23,6 +23,8 @@ import numpy as np
 import pyworkflow  # noqa: F401  (loads libmpi before liblammps)
 import lammps
 
+from .lattice import square_lattice  # noqa: F401  (re-exported for callers)
+
 
 @dataclass
 class PairSettings:
@@ -89,6 +91,7 @@ class ParticleSystem:
     skin: float = 0.3
     comm: object = None
     screen: bool = False
+    sort: bool = True  # False keeps LAMMPS's local order = creation order (one rank)
     lmp: lammps.lammps = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -116,7 +119,7 @@ class ParticleSystem:
             units lj
             dimension {self.dim}
             atom_style atomic
-            atom_modify map array
+            atom_modify map array{'' if self.sort else ' sort 0 0.0'}
             boundary p p p
             newton {'on' if self.newton else 'off'}
             region box block 0 {L[0]!r} 0 {L[1]!r} {zlo!r} {zhi!r}
@@ -226,24 +229,3 @@ class ParticleSystem:
 
     def __exit__(self, *exc):
         self.close()
-
-
-def square_lattice(box, spacing, jitter=0.0, rng=None):
-    """Points of a square (2D) or simple cubic (3D) lattice filling ``box``.
-
-    Returns an (N, d) array; each box length must be a multiple of ``spacing``.
-    ``jitter`` displaces points uniformly by up to +-jitter*spacing per axis.
-    """
-    counts = []
-    for L in box:
-        k = L / spacing
-        if abs(k - round(k)) > 1e-9:
-            raise ValueError(f"box length {L} is not a multiple of spacing {spacing}")
-        counts.append(int(round(k)))
-    axes = [(np.arange(c) + 0.5) * spacing for c in counts]
-    grid = np.meshgrid(*axes, indexing="ij")
-    pts = np.stack([g.ravel() for g in grid], axis=1)
-    if jitter:
-        rng = np.random.default_rng(rng)
-        pts = pts + rng.uniform(-jitter, jitter, pts.shape) * spacing
-    return pts

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import random_config
+from pyworkflow.lattice import square_lattice
 
 H = 1e-5
 TOL = 1e-6
@@ -157,3 +158,18 @@ def test_ghost_masses_follow_changes_at_fixed_positions(make_system):
     fresh.evaluate()
     assert abs(e_after - fresh.energy()) <= 1e-12 * abs(fresh.energy())
     np.testing.assert_allclose(f_fast, fresh.forces(), rtol=0, atol=1e-12 * np.abs(fresh.forces()).max())
+
+
+def test_custom_arrays_grow_with_the_atom_arrays(make_system):
+    """Regression: the per-atom custom arrays of the style (density, split parts) must
+    follow atom->nmax when local + ghost atoms outgrow it (16384 atoms here; this
+    wrote past the end of the density array before the fix)."""
+    x = square_lattice((8.0, 8.0), 0.0625)
+    m = np.full(len(x), 2 * 0.0625**2)
+    sys = make_system((8.0, 8.0), x, m, sigma=0.075, split=True)
+    sys.evaluate()
+    rho = sys.density()
+    # uniform lattice: rho = 2 up to the truncation of the kernel at 3 sigma (~1e-4)
+    assert np.allclose(rho, 2.0, rtol=1e-3)
+    fc, ff, mu = sys.split_forces()
+    assert np.abs(fc).max() < 1e-8 and np.all(np.isfinite(mu))

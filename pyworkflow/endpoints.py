@@ -1,0 +1,116 @@
+"""Endpoints of the path: uniform vapor (A) and a droplet (B) of the same mass.
+
+Both start as continuous fields remapped to the Voronoi cells (seed step 1) and are
+relaxed with the downhill flow at fixed positions (explicit Euler in pseudo-time)
+until the remapped rate |b| falls below ``relax_tol`` times its initial value, so
+that both are critical points of this discretization (DESIGN.md §3 (v): the droplet
+comes from the flow, not from minimizing F_h over masses, which is ill-posed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .flow import Flow
+
+
+def droplet_radius(scene) -> float:
+    """Radius (length) of a liquid droplet at rho_l in vapor at rho_v with the scene's
+    mean density (mass balance; the relaxation adjusts it)."""
+    fl = scene.fluid
+    if scene.path.droplet_radius != "auto":
+        return float(scene.path.droplet_radius)
+    frac = (fl.rho_mean - fl.rho_v) / (fl.rho_l - fl.rho_v) * scene.volume
+    if scene.dimension == 2:
+        return math.sqrt(frac / math.pi)
+    return (3 * frac / (4 * math.pi)) ** (1 / 3)
+
+
+def droplet_field(scene, radius=None, centre=None):
+    """rho(x) of a tanh droplet, as a function of (n, d) points; the vapor level is
+    set so that the total mass equals rho_mean * volume exactly after remapping."""
+    fl = scene.fluid
+    R = droplet_radius(scene) if radius is None else radius
+    c = np.asarray(scene.box) / 2 if centre is None else np.asarray(centre)
+    box = np.asarray(scene.box)
+
+    def rho(x):
+        dx = x - c
+        dx -= box * np.round(dx / box)
+        r = np.sqrt(np.sum(dx * dx, axis=1))
+        return 0.5 * (fl.rho_l + fl.rho_v) - 0.5 * (fl.rho_l - fl.rho_v) * np.tanh((r - R) / fl.width)
+
+    return rho
+
+
+def initial_masses(scene, geometry, kind):
+    """Cell masses of endpoint ``kind`` ("vapor" or "droplet"), total = rho_mean * V."""
+    fl = scene.fluid
+    if kind == "vapor":
+        m = fl.rho_mean * geometry.volume
+    elif kind == "droplet":
+        m = geometry.sample(droplet_field(scene))
+    else:
+        raise ValueError(f"unknown endpoint {kind!r}")
+    return m * (fl.rho_mean * geometry.volume.sum() / m.sum())
+
+
+def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500, ref=None,
+          progress=None):
+    """Downhill flow from (m, P) (explicit Euler, step ``dt``) until |b| <= tol * scale,
+    scale = max(|b_0|, ref) (``ref`` lets an already stationary state, such as the
+    uniform vapor on a lattice, count as relaxed at once).
+
+    The flow at fixed positions has a floor: the relaxed droplet keeps small spurious
+    currents, and masses slowly drift along grid-scale directions that F_h hardly sees
+    (DESIGN.md §3 (v), (vi)).  So the iteration also stops when the residual has not
+    dropped by 1 % over ``patience`` iterations, and it returns the state of smallest
+    residual seen.
+
+    Returns (m, P, info): info = dict(residual (relative to scale), abs_residual,
+    iterations, H (energy), history (|b| per iteration), converged, stop).
+    m (N,), P (N, d).
+    """
+    n, d = m.shape[0], flow.g.dim
+    P = np.zeros((n, d)) if P is None else P.copy()
+    M, PP = m[None, :].copy(), P[None]
+    scale = None
+    hist = []
+    best = (np.inf, M, PP, None, 0)
+    last_gain = 0
+    stop = "max_iter"
+    for it in range(max_iter + 1):
+        fr = flow.forces(M, PP)
+        bm, bP = flow.rates(M, PP, fr, [1.0])
+        r = float(flow.norm(bm, bP)[0])
+        if scale is None:
+            scale = max(r, ref or 0.0) or 1.0
+        hist.append(r)
+        if progress is not None:
+            progress(it, r / scale)
+        if not np.isfinite(r) or r > 1e6 * scale:
+            raise FloatingPointError(f"endpoint relaxation diverged at iteration {it} "
+                                     f"(|b| = {r:.3e}); lower path.relax_dt = {dt}")
+        if r < best[0]:
+            if r < 0.99 * best[0] or best[3] is None:
+                last_gain = it
+            best = (r, M, PP, fr, it)
+        if r <= tol * scale:
+            stop = "tolerance"
+            break
+        if it - last_gain >= patience:
+            stop = "plateau"
+            break
+        if it == max_iter:
+            break
+        M = M + dt * bm
+        PP = PP + dt * bP
+        if np.any(M <= 0):
+            raise FloatingPointError(f"endpoint relaxation produced a non-positive mass at "
+                                     f"iteration {it}; lower path.relax_dt = {dt}")
+    r, M, PP, fr, itb = best
+    H = float(fr.free_energy[0] + flow.kinetic(M, PP)[0])
+    return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, best_iteration=itb,
+                             H=H, history=hist, converged=stop == "tolerance", stop=stop)

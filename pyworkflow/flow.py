@@ -1,0 +1,65 @@
+"""The downhill and adjoint flows of images at fixed particle positions.
+
+Particle dynamics (DESIGN.md §3): downhill (14) r_dot = v, P_dot = F^C - R v; the
+adjoint descent r_dot = -v, P_dot = -F^C - R v.  Both decrease
+H = F_h + sum |P|^2/(2m).  With ``sign`` s = +1 (downhill) or -1 (adjoint),
+r_dot = s v and P_dot = s F^C + (-R v), mapped to remapped field rates by
+:meth:`Geometry.field_rate` (eq. 15).
+
+Images are stacked: masses M (K, N), momenta P (K, N, d).  The inner product of two
+increments is that of the remapped cell quantities,
+<a, b> = sum_j [ a_m,j b_m,j + lambda a_P,j . b_P,j ] / |V_j|
+(density and momentum-density increments weighted by the cell volume; DESIGN.md §3
+(iii)), lambda = the momentum weight.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .engine import ImageForces
+from .remap import Geometry
+
+
+class Flow:
+    def __init__(self, geometry: Geometry, engine, momentum_weight: float):
+        self.g = geometry
+        self.engine = engine
+        self.lam = float(momentum_weight)
+        self.w = 1.0 / geometry.volume  # (N,)
+
+    # -- energies ------------------------------------------------------------
+    @staticmethod
+    def kinetic(M, P):
+        return 0.5 * np.sum(np.sum(P * P, axis=-1) / M, axis=-1)
+
+    def forces(self, M, P) -> ImageForces:
+        return self.engine.evaluate_images(M, P)
+
+    # -- rates ---------------------------------------------------------------
+    def rates(self, M, P, fr: ImageForces, sign):
+        """Field rates (bm (K, N), bP (K, N, d)) of the flow with per-image ``sign``."""
+        s = np.asarray(sign, dtype=float)[:, None, None]
+        V = P / M[..., None]
+        rdot = s * V
+        pdot = s * fr.fc + fr.ff
+        # geometry works on images as columns: (N, K) and (N, d, K)
+        dm, dP = self.g.field_rate(M.T, P.transpose(1, 2, 0), rdot.transpose(1, 2, 0),
+                                   pdot.transpose(1, 2, 0))
+        return np.ascontiguousarray(dm.T), np.ascontiguousarray(dP.transpose(2, 0, 1))
+
+    # -- metric --------------------------------------------------------------
+    def inner(self, am, aP, bm, bP):
+        """Inner product per image: arrays (K, N), (K, N, d) -> (K,)."""
+        return np.sum(self.w * (am * bm + self.lam * np.sum(aP * bP, axis=-1)), axis=-1)
+
+    def norm(self, am, aP):
+        return np.sqrt(np.maximum(self.inner(am, aP, am, aP), 0.0))
+
+    def vmax(self, M, P):
+        """max |v_I| of each image on the quadrature grid (length/time), (K,)."""
+        out = np.empty(len(M))
+        for k in range(len(M)):
+            v = self.g.velocity_field(M[k], P[k])
+            out[k] = np.sqrt(np.max(np.sum(v * v, axis=1)))
+        return out

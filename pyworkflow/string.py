@@ -1,0 +1,167 @@
+"""The projected string method at fixed particle positions (seed, "The Algorithm").
+
+Images X_k = (M_k, P_k), k = 0..K-1, with fixed endpoints A (k = 0) and B (k = K-1).
+Each iteration:
+
+1. LAMMPS forces of every interior image (F^C, -R v, F_h) at fixed positions;
+2. the highest-H image k*; images before it follow the adjoint flow (sign -1), the
+   others the downhill flow (sign +1) (seed step 3; :mod:`pyworkflow.flow`);
+3. the unit tangent tau_k: upwind by energy (``method = "projected"``: the neighbour of
+   higher H, Henkelman-Jonsson weighting at extrema) and the update with the normal
+   component b - <b, tau> tau; or (``"simplified"``) the full b;
+4. the climbing image (after ``climb_after`` iterations): k* moves with
+   b - 2 <b, tau> tau, i.e. up along the string and down across it;
+5. reparametrization to equal arc length (linear or cubic in the arc length), on
+   each side of k* separately when it climbs;
+6. the residual: max over interior images of |b - <b, tau> tau| (|b - 2<b,tau>tau|
+   at the climbing image), relative to its value at the first iteration.
+
+The state stays equivalent to the fields: masses and momenta are updated by remapped
+field increments only (linear), never re-interpolated, and reparametrization takes
+convex (linear) or partition-of-unity (cubic) combinations of images, so the total
+mass of every image is conserved to round-off.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from .flow import Flow
+
+
+@dataclass
+class StringStep:
+    residual: float  # absolute max normal residual
+    H: np.ndarray  # (K,) energies
+    F: np.ndarray  # (K,) free energies
+    saddle: int  # index of the highest image
+    climbing: bool
+
+
+class PathString:
+    """A string of images and its iteration.
+
+    M (K, N) masses, P (K, N, d) momenta, endpoints included; ``HA``, ``HB`` and
+    ``FA``, ``FB``: endpoint energies (fixed).
+    """
+
+    def __init__(self, flow: Flow, M, P, settings, FA, FB):
+        self.flow = flow
+        self.M = np.array(M, dtype=float)
+        self.P = np.array(P, dtype=float)
+        self.s = settings
+        self.K = len(self.M)
+        self.F_end = (float(FA), float(FB))
+        self.iteration = 0
+        self.last: StringStep | None = None
+
+    # -- geometry of the string ------------------------------------------------
+    def _diff(self, i, j):
+        return self.M[i] - self.M[j], self.P[i] - self.P[j]
+
+    def arclength(self):
+        dm = np.diff(self.M, axis=0)
+        dP = np.diff(self.P, axis=0)
+        seg = self.flow.norm(dm, dP)
+        return np.concatenate([[0.0], np.cumsum(seg)])
+
+    def tangents(self, H):
+        """Unit tangents (K-2 interior images): upwind by energy."""
+        K = self.K
+        tm = np.zeros((K - 2,) + self.M.shape[1:])
+        tP = np.zeros((K - 2,) + self.P.shape[1:])
+        for k in range(1, K - 1):
+            pm, pP = self._diff(k + 1, k)
+            qm, qP = self._diff(k, k - 1)
+            hp, h0, hm = H[k + 1], H[k], H[k - 1]
+            if hp > h0 > hm:
+                am, aP = pm, pP
+            elif hp < h0 < hm:
+                am, aP = qm, qP
+            else:
+                dmax, dmin = max(abs(hp - h0), abs(hm - h0)), min(abs(hp - h0), abs(hm - h0))
+                if hp > hm:
+                    am, aP = pm * dmax + qm * dmin, pP * dmax + qP * dmin
+                else:
+                    am, aP = pm * dmin + qm * dmax, pP * dmin + qP * dmax
+            nrm = float(self.flow.norm(am[None], aP[None])[0])
+            tm[k - 1], tP[k - 1] = am / nrm, aP / nrm
+        return tm, tP
+
+    def reparametrize(self, fixed=None):
+        """Equal arc length; ``fixed`` = index kept in place (climbing image)."""
+        s = self.arclength()
+        kind = self.s.reparam
+        cuts = [0, self.K - 1] if fixed is None else [0, fixed, self.K - 1]
+        newM, newP = self.M.copy(), self.P.copy()
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if b - a < 2:
+                continue
+            target = np.linspace(s[a], s[b], b - a + 1)[1:-1]
+            idx = np.arange(a, b + 1)
+            if kind == "cubic" and len(idx) >= 4:
+                cm = CubicSpline(s[idx], self.M[idx], axis=0)
+                cp = CubicSpline(s[idx], self.P[idx], axis=0)
+                newM[a + 1 : b] = cm(target)
+                newP[a + 1 : b] = cp(target)
+            else:
+                j = np.clip(np.searchsorted(s[idx], target) - 1, 0, len(idx) - 2)
+                t = (target - s[idx][j]) / (s[idx][j + 1] - s[idx][j])
+                newM[a + 1 : b] = (1 - t)[:, None] * self.M[idx][j] + t[:, None] * self.M[idx][j + 1]
+                newP[a + 1 : b] = ((1 - t)[:, None, None] * self.P[idx][j]
+                                   + t[:, None, None] * self.P[idx][j + 1])
+        self.M, self.P = newM, newP
+
+    # -- one iteration ---------------------------------------------------------
+    def evaluate(self):
+        """Forces and energies of the interior images; returns (fr, H (K,), F (K,))."""
+        fr = self.flow.forces(self.M[1:-1], self.P[1:-1])
+        F = np.concatenate([[self.F_end[0]], fr.free_energy, [self.F_end[1]]])
+        H = F + self.flow.kinetic(self.M, self.P)
+        return fr, H, F
+
+    def step(self) -> StringStep:
+        fl = self.flow
+        fr, H, F = self.evaluate()
+        inner = slice(1, self.K - 1)
+        ks = int(np.argmax(H[inner])) + 1
+        sign = np.where(np.arange(1, self.K - 1) < ks, -1.0, 1.0)
+        bm, bP = fl.rates(self.M[inner], self.P[inner], fr, sign)
+        tm, tP = self.tangents(H)
+        proj = fl.inner(bm, bP, tm, tP)
+        climbing = bool(self.s.climb and self.iteration >= self.s.climb_after)
+        nm = bm - proj[:, None] * tm
+        nP = bP - proj[:, None, None] * tP
+        if self.s.method == "projected":
+            um, uP = nm.copy(), nP.copy()
+        else:
+            um, uP = bm.copy(), bP.copy()
+        res = fl.norm(nm, nP)
+        if climbing:
+            c = ks - 1
+            um[c] = bm[c] - 2 * proj[c] * tm[c]
+            uP[c] = bP[c] - 2 * proj[c] * tP[c]
+            res[c] = float(fl.norm(um[c][None], uP[c][None])[0])
+        dt = self.s.dt
+        self.M[inner] += dt * um
+        self.P[inner] += dt * uP
+        self.reparametrize(fixed=ks if climbing else None)
+        self.iteration += 1
+        self.last = StringStep(float(res.max()), H, F, ks, climbing)
+        return self.last
+
+
+def linear_string(MA, PA, MB, PB, K):
+    """K images by linear interpolation between the endpoints (seed step 2)."""
+    t = np.linspace(0.0, 1.0, K)
+    M = (1 - t)[:, None] * MA[None] + t[:, None] * MB[None]
+    P = (1 - t)[:, None, None] * PA[None] + t[:, None, None] * PB[None]
+    return M, P
+
+
+def clock():
+    return time.perf_counter()
