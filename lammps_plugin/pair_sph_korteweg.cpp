@@ -63,6 +63,11 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   ffric = nullptr;
   mu = nullptr;
 
+  maxpair = maxfirst = 0;
+  pair_j = nullptr;
+  pair_w = nullptr;
+  pair_first = nullptr;
+
   comm_forward = 5;
   comm_reverse = 7;
 }
@@ -77,6 +82,9 @@ PairSPHKorteweg::~PairSPHKorteweg()
   memory->destroy(hvec);
   memory->destroy(eta_at);
   memory->destroy(phi);
+  memory->destroy(pair_j);
+  memory->destroy(pair_w);
+  memory->destroy(pair_first);
   if (allocated) {
     memory->destroy(setflag);
     memory->destroy(cutsq);
@@ -203,6 +211,25 @@ void PairSPHKorteweg::density_pass()
   int **firstneigh = list->firstneigh;
   const double two_s2 = 2.0 * inv_s2;
 
+  // room for every listed pair (those within the cutoff are kept for pass 2)
+  if (inum + 1 > maxfirst) {
+    maxfirst = inum + 1;
+    memory->destroy(pair_first);
+    memory->create(pair_first, maxfirst, "pair:pair_first");
+  }
+  bigint npairs = 0;
+  for (int ii = 0; ii < inum; ii++) npairs += numneigh[ilist[ii]];
+  if (npairs > MAXSMALLINT)
+    error->one(FLERR, "Pair sph/korteweg: too many neighbor pairs ({}) on one rank", npairs);
+  if (npairs > maxpair) {
+    maxpair = (int) npairs;
+    memory->destroy(pair_j);
+    memory->destroy(pair_w);
+    memory->create(pair_j, maxpair, "pair:pair_j");
+    memory->create(pair_w, maxpair, "pair:pair_w");
+  }
+  int k = 0;
+
   for (int ii = 0; ii < inum; ii++) {
     const int i = ilist[ii];
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
@@ -210,6 +237,7 @@ void PairSPHKorteweg::density_pass()
     double ri = mi * wnorm, gx = 0.0, gy = 0.0, gz = 0.0;
     const int *jlist = firstneigh[i];
     const int jnum = numneigh[i];
+    pair_first[ii] = k;
 
     for (int jj = 0; jj < jnum; jj++) {
       const int j = jlist[jj] & NEIGHMASK;
@@ -217,6 +245,9 @@ void PairSPHKorteweg::density_pass()
       const double rsq = dx * dx + dy * dy + dz * dz;
       if (rsq >= cutsq_global) continue;
       const double w = wnorm * std::exp(-rsq * inv_s2);
+      pair_j[k] = j;
+      pair_w[k] = w;
+      k++;
       const double mj = rmass[j];
       const double dw = two_s2 * w;    // grad W(r_i - r_j) = -dw * (x_i - x_j)
       ri += mj * w;
@@ -235,6 +266,7 @@ void PairSPHKorteweg::density_pass()
     grad[i][1] += gy;
     grad[i][2] += gz;
   }
+  pair_first[inum] = k;
 }
 
 /* ----------------------------------------------------------------------
@@ -310,8 +342,6 @@ void PairSPHKorteweg::force_pass()
 
   const int inum = list->inum;
   const int *ilist = list->ilist;
-  const int *numneigh = list->numneigh;
-  int **firstneigh = list->firstneigh;
 
   const double two_s2 = 2.0 * inv_s2;
   const double four_s4 = 4.0 * inv_s2 * inv_s2;
@@ -333,15 +363,14 @@ void PairSPHKorteweg::force_pass()
     double fxi = 0.0, fyi = 0.0, fzi = 0.0;
     double fdxi = 0.0, fdyi = 0.0, fdzi = 0.0;
     double mui = 0.0;
-    const int *jlist = firstneigh[i];
-    const int jnum = numneigh[i];
+    const int kend = pair_first[ii + 1];
 
-    for (int jj = 0; jj < jnum; jj++) {
-      const int j = jlist[jj] & NEIGHMASK;
+    // the pairs of atom i within the cutoff and their kernel values, from pass 1
+    for (int k = pair_first[ii]; k < kend; k++) {
+      const int j = pair_j[k];
       const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
       const double rsq = dx * dx + dy * dy + dz * dz;
-      if (rsq >= cutsq_global) continue;
-      const double w = wnorm * std::exp(-rsq * inv_s2);
+      const double w = pair_w[k];
       const double mj = rmass[j];
 
       // conservative pair force on i (antisymmetric): with u = m_j h_i - m_i h_j,
@@ -388,14 +417,13 @@ void PairSPHKorteweg::force_pass()
           // B xi with B B^T = alpha (I - e e) + (alpha + beta) e e
           double g[3];
           const tagint ti = tag[i], tj = tag[j];
-          double sgn = 1.0;
-          if (ti < tj)
-            pair_gauss3(useed, step, (uint64_t) ti, (uint64_t) tj, g);
-          else {
-            pair_gauss3(useed, step, (uint64_t) tj, (uint64_t) ti, g);
-            sgn = -1.0;
-          }
-          if (dim == 2) g[2] = 0.0;
+          const bool lo = ti < tj;    // the pair's numbers belong to (min tag, max tag)
+          const double sgn = lo ? 1.0 : -1.0;
+          const uint64_t ta = (uint64_t) (lo ? ti : tj), tb = (uint64_t) (lo ? tj : ti);
+          if (dim == 2)
+            pair_gauss<2>(useed, step, ta, tb, g);    // g[2] = 0
+          else
+            pair_gauss<3>(useed, step, ta, tb, g);
           const double amp = sgn * noise_pref * std::sqrt(gam);
           const double eg = rsq > 0.0 ? (dx * g[0] + dy * g[1] + dz * g[2]) / rsq : 0.0;
           const double cpar = (sq_ab - sq_a) * eg;
@@ -765,7 +793,8 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
 
 double PairSPHKorteweg::memory_usage()
 {
-  return (double) nmax * 9 * sizeof(double) + Pair::memory_usage();
+  return (double) nmax * 9 * sizeof(double) + (double) maxpair * (sizeof(int) + sizeof(double)) +
+      (double) maxfirst * sizeof(int) + Pair::memory_usage();
 }
 
 /* ---------------------------------------------------------------------- */

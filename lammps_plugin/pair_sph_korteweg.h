@@ -58,6 +58,14 @@ class PairSPHKorteweg : public Pair {
   double **ffric;     // split: friction force -(R v)
   double *mu;         // split: dF_h/dm_i (chemical potential per unit mass)
 
+  // pairs within the cutoff found by pass 1, reused by pass 2: for the ii-th atom
+  // of the list, pair_j[k] and its kernel value pair_w[k] for
+  // pair_first[ii] <= k < pair_first[ii + 1]
+  int maxpair, maxfirst;
+  int *pair_j;
+  double *pair_w;
+  int *pair_first;
+
   int comm_stage;    // which quantities pack/unpack move
   enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT };
 

@@ -68,20 +68,26 @@ inline uint64_t splitmix64(uint64_t z)
   return z ^ (z >> 31);
 }
 
-// three independent standard normal numbers for the ordered pair (ta < tb)
-inline void pair_gauss3(uint64_t seed, uint64_t step, uint64_t ta, uint64_t tb, double g[3])
+// three (NG = 3) or the first two (NG = 2, for 2D: g[2] = 0) independent standard
+// normal numbers for the ordered pair (ta < tb); g[0], g[1] do not depend on NG
+template <int NG>
+inline void pair_gauss(uint64_t seed, uint64_t step, uint64_t ta, uint64_t tb, double g[3])
 {
   uint64_t key = splitmix64(seed ^ splitmix64(step ^ splitmix64(ta ^ (tb << 32) ^ (tb >> 32))));
   const double inv = 1.0 / 9007199254740992.0;    // 2^-53
+  constexpr int NU = NG == 3 ? 4 : 2;
   double u[4];
-  for (int k = 0; k < 4; ++k) {
+  for (int k = 0; k < NU; ++k) {
     key = splitmix64(key);
     u[k] = ((key >> 11) + 0.5) * inv;    // in (0,1)
   }
-  const double r1 = std::sqrt(-2.0 * std::log(u[0])), r2 = std::sqrt(-2.0 * std::log(u[2]));
+  const double r1 = std::sqrt(-2.0 * std::log(u[0]));
   g[0] = r1 * std::cos(2.0 * M_PI * u[1]);
   g[1] = r1 * std::sin(2.0 * M_PI * u[1]);
-  g[2] = r2 * std::cos(2.0 * M_PI * u[3]);
+  if (NG == 3)
+    g[2] = std::sqrt(-2.0 * std::log(u[2])) * std::cos(2.0 * M_PI * u[3]);
+  else
+    g[2] = 0.0;
 }
 
 }    // namespace SPHK

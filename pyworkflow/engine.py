@@ -26,7 +26,7 @@ from .lmpsession import PairSettings, ParticleSystem
 
 @dataclass
 class ImageForces:
-    """Forces of K images: fc, ff (K, N, d); free_energy (K,); mu (K, N)."""
+    """Forces of K images: fc, ff (K, N, d); free_energy (K,); mu (K, N) or None."""
 
     fc: np.ndarray
     ff: np.ndarray
@@ -86,35 +86,45 @@ class FixedEngine:
         if not np.array_equal(ids, np.arange(1, n + 1)):
             raise RuntimeError("LAMMPS reordered the atoms: expected creation order")
         self.calls = 0
+        self._cached = None
 
     def _views(self):
-        np_ = self.sys.lmp.numpy
-        n = self.n
-        return (np_.extract_atom("rmass")[:n], np_.extract_atom("v")[:n],
-                np_.extract_atom("d2_sphk_fc")[:n], np_.extract_atom("d2_sphk_ff")[:n],
-                np_.extract_atom("d_sphk_mu")[:n])
+        """numpy views of LAMMPS's per-atom arrays (no copies).  The particles never
+        move and no neighbor list is rebuilt, so the arrays are never reallocated
+        after the first evaluation and the views stay valid."""
+        if self._cached is None:
+            np_ = self.sys.lmp.numpy
+            n = self.n
+            self._cached = (np_.extract_atom("rmass")[:n], np_.extract_atom("v")[:n],
+                            np_.extract_atom("d2_sphk_fc")[:n], np_.extract_atom("d2_sphk_ff")[:n],
+                            np_.extract_atom("d_sphk_mu")[:n])
+        return self._cached
 
-    def evaluate(self, m, P):
-        """Forces of one image; m (N,), P (N, d).  Returns (fc, ff, F_h, mu)."""
+    def _run(self, m, P):
         rmass, v, fc, ff, mu = self._views()
         rmass[:] = m
-        v[:, : self.dim] = P / m[:, None]
+        np.divide(P, m[:, None], out=v[:, : self.dim])
         self.sys.lmp.command("run 1 pre no post no")
         self.calls += 1
-        rmass, v, fc, ff, mu = self._views()
-        return (fc[:, : self.dim].copy(), ff[:, : self.dim].copy(),
-                float(self.sys.lmp.get_thermo("pe")), mu.copy())
+        return fc, ff, mu, float(self.sys.lmp.get_thermo("pe"))
 
-    def evaluate_images(self, M, P) -> ImageForces:
-        """Forces of K images; M (K, N), P (K, N, d)."""
-        K = len(M)
-        fc = np.empty((K, self.n, self.dim))
-        ff = np.empty_like(fc)
-        fe = np.empty(K)
-        mu = np.empty((K, self.n))
+    def evaluate(self, m, P):
+        """Forces of one image; m (N,), P (N, d).  Returns copies (fc, ff, F_h, mu)."""
+        fc, ff, mu, fe = self._run(m, P)
+        return fc[:, : self.dim].copy(), ff[:, : self.dim].copy(), fe, mu.copy()
+
+    def evaluate_images(self, M, P, want_mu=False) -> ImageForces:
+        """Forces of K images; M (K, N), P (K, N, d).  ``mu`` only if ``want_mu``."""
+        K, d = len(M), self.dim
+        out = ImageForces(np.empty((K, self.n, d)), np.empty((K, self.n, d)), np.empty(K),
+                          np.empty((K, self.n)) if want_mu else None)
         for k in range(K):
-            fc[k], ff[k], fe[k], mu[k] = self.evaluate(M[k], P[k])
-        return ImageForces(fc, ff, fe, mu)
+            fc, ff, mu, out.free_energy[k] = self._run(M[k], P[k])
+            out.fc[k] = fc[:, :d]
+            out.ff[k] = ff[:, :d]
+            if want_mu:
+                out.mu[k] = mu
+        return out
 
     def close(self):
         self.sys.close()

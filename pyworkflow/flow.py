@@ -51,7 +51,11 @@ class Flow:
     # -- metric --------------------------------------------------------------
     def inner(self, am, aP, bm, bP):
         """Inner product per image: arrays (K, N), (K, N, d) -> (K,)."""
-        return np.sum(self.w * (am * bm + self.lam * np.sum(aP * bP, axis=-1)), axis=-1)
+        K = am.shape[0]
+        wm = am * self.w
+        wP = (aP * self.w[:, None]).reshape(K, -1)
+        return (np.einsum("kn,kn->k", wm, bm)
+                + self.lam * np.einsum("kn,kn->k", wP, bP.reshape(K, -1)))
 
     def norm(self, am, aP):
         return np.sqrt(np.maximum(self.inner(am, aP, am, aP), 0.0))

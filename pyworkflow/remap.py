@@ -104,9 +104,16 @@ class Geometry:
         Shapes: m (N,) or (N, K) for K images side by side; P, rdot, pdot (N, d) or
         (N, d, K).  Returns dm like m and dP like P.
         """
-        dm = -sum(self.Q[a] @ (m * rdot[:, a]) for a in range(self.dim))
+        d = self.dim
+        # stacked operators: Qcat = [Q_0 ... Q_{d-1}] (N x dN), so that
+        # sum_b Q_b u_b is one product with the u_b stacked
+        if not hasattr(self, "_Qcat"):
+            self._Qcat = sp.hstack(self.Q).tocsr()
+        Qcat = self._Qcat
+        u = np.concatenate([m * rdot[:, a] for a in range(d)], axis=0)  # sum_k m_k Q_jk . rdot_k
+        dm = -(Qcat @ u)
         dP = np.empty_like(pdot)
-        for a in range(self.dim):
-            conv = sum(self.Q[b] @ (P[:, a] * rdot[:, b]) for b in range(self.dim))
-            dP[:, a] = self.B @ pdot[:, a] - conv
+        for a in range(d):
+            w = np.concatenate([P[:, a] * rdot[:, b] for b in range(d)], axis=0)
+            dP[:, a] = self.B @ pdot[:, a] - Qcat @ w
         return dm, dP

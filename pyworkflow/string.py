@@ -60,9 +60,6 @@ class PathString:
         self.last: StringStep | None = None
 
     # -- geometry of the string ------------------------------------------------
-    def _diff(self, i, j):
-        return self.M[i] - self.M[j], self.P[i] - self.P[j]
-
     def arclength(self):
         dm = np.diff(self.M, axis=0)
         dP = np.diff(self.P, axis=0)
@@ -70,27 +67,23 @@ class PathString:
         return np.concatenate([[0.0], np.cumsum(seg)])
 
     def tangents(self, H):
-        """Unit tangents (K-2 interior images): upwind by energy."""
-        K = self.K
-        tm = np.zeros((K - 2,) + self.M.shape[1:])
-        tP = np.zeros((K - 2,) + self.P.shape[1:])
-        for k in range(1, K - 1):
-            pm, pP = self._diff(k + 1, k)
-            qm, qP = self._diff(k, k - 1)
-            hp, h0, hm = H[k + 1], H[k], H[k - 1]
-            if hp > h0 > hm:
-                am, aP = pm, pP
-            elif hp < h0 < hm:
-                am, aP = qm, qP
-            else:
-                dmax, dmin = max(abs(hp - h0), abs(hm - h0)), min(abs(hp - h0), abs(hm - h0))
-                if hp > hm:
-                    am, aP = pm * dmax + qm * dmin, pP * dmax + qP * dmin
-                else:
-                    am, aP = pm * dmin + qm * dmax, pP * dmin + qP * dmax
-            nrm = float(self.flow.norm(am[None], aP[None])[0])
-            tm[k - 1], tP[k - 1] = am / nrm, aP / nrm
-        return tm, tP
+        """Unit tangents of the K-2 interior images, upwind by energy: the difference
+        towards the neighbour of higher H; at a local extremum of H the two
+        differences weighted by the energy changes (Henkelman and Jonsson)."""
+        dM = np.diff(self.M, axis=0)  # (K-1, N): X_{k+1} - X_k
+        dP = np.diff(self.P, axis=0)
+        pm, pP, qm, qP = dM[1:], dP[1:], dM[:-1], dP[:-1]  # forward / backward of interior k
+        hp, h0, hm = H[2:], H[1:-1], H[:-2]
+        up = (hp > h0) & (h0 > hm)
+        down = (hp < h0) & (h0 < hm)
+        a, b = np.abs(hp - h0), np.abs(hm - h0)
+        dmax, dmin = np.maximum(a, b), np.minimum(a, b)
+        wf = np.where(up, 1.0, np.where(down, 0.0, np.where(hp > hm, dmax, dmin)))
+        wb = np.where(up, 0.0, np.where(down, 1.0, np.where(hp > hm, dmin, dmax)))
+        tm = wf[:, None] * pm + wb[:, None] * qm
+        tP = wf[:, None, None] * pP + wb[:, None, None] * qP
+        nrm = self.flow.norm(tm, tP)
+        return tm / nrm[:, None], tP / nrm[:, None, None]
 
     def reparametrize(self, fixed=None):
         """Equal arc length; ``fixed`` = index kept in place (climbing image)."""

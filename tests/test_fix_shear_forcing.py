@@ -367,11 +367,9 @@ SHEAR = dict(X=10.0, L=20.0, a=0.5, sigma=0.8, rho=1.1, eta=1.0, c=0.05, nx=2, e
              e2=1.0, dt=0.04, t_spinup=60.0, t_avg=60.0, samples=30)
 
 
-def test_sheared_vapor_reaches_stokes_profile():
-    """Measured max_y |<v_x>(y) - u(y)| / max|u| ~ 2 % (at the peaks, where the SPH
-    kernel smooths the kink more than eps2 alone), P/D - 1 ~ 0.3 %; both bounded by
-    5 %.  Deterministic (no noise): the same numbers on every run with one rank."""
-    S = SHEAR
+def run_sheared_vapor(S=SHEAR):
+    """Spin up from rest, then sample; returns the profile error, steadiness, power
+    balance, peak Stokes velocity and the final densities."""
     X, Ly, a = S["X"], S["L"], S["a"]
     gx, gy = np.meshgrid((np.arange(int(X / a)) + 0.5) * a, (np.arange(int(Ly / a)) + 0.5) * a,
                          indexing="ij")
@@ -414,6 +412,18 @@ def test_sheared_vapor_reaches_stokes_profile():
     err = np.abs(vbin - ubin).max() / umax
     drift = np.abs(v_sum[0] / cnt[0] - v_sum[1] / cnt[1]).max() / umax
     balance = np.mean(P) / np.mean(D) - 1
+    return dict(err=err, drift=drift, balance=balance, umax=umax, rho=rho)
+
+
+def test_sheared_vapor_reaches_stokes_profile():
+    """Measured: max_y |<v_x>(y) - u(y)| / max|u| = 1.9 % (largest at the peaks, where
+    the simulated profile is slightly sharper than the Stokes one; 1.1 % at spacing
+    0.25, see analysis/study_shear_stokes.py), halves of the window differ by 0.8 %,
+    P/D - 1 = 0.3 %.  Bounds: 5 % (profile, power), 2 % (steadiness).  Deterministic
+    (no noise): the same numbers on every run with one rank."""
+    S = SHEAR
+    r = run_sheared_vapor(S)
+    err, drift, balance, umax, rho = r["err"], r["drift"], r["balance"], r["umax"], r["rho"]
     assert umax / np.sqrt(S["rho"] * 2.86) < 0.05  # Mach << 1
     assert np.abs(rho / S["rho"] - 1).max() < 0.02  # near-uniform density
     assert drift < 0.02, f"not steady: halves differ by {drift:.3f} of u_max"
