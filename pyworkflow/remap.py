@@ -43,9 +43,12 @@ class Geometry:
     kernel : :class:`pyworkflow.kernel.Kernel` of the pair style.
     spacing : particle spacing (length), sets the quadrature step spacing/q.
     q : quadrature points per spacing and axis.
+    normalize : make the columns of B sum to 1 and those of Q to 0 exactly (default);
+        without it B and Q are the plain quadrature sums (used by the tests).
     """
 
-    def __init__(self, positions, box, kernel: Kernel, spacing: float, q: int = 2):
+    def __init__(self, positions, box, kernel: Kernel, spacing: float, q: int = 2,
+                 normalize: bool = True):
         self.positions = np.asarray(positions, dtype=float)
         self.box = np.asarray(box, dtype=float)
         self.kernel = kernel
@@ -69,12 +72,13 @@ class Geometry:
         self.K, G = kernel.matrices(self.points, self.positions, self.box)
         B = (self.C @ self.K).tocsc()
         colsum = np.asarray(B.sum(axis=0)).ravel()
-        self.B = (B @ sp.diags(1.0 / colsum)).tocsr()
+        self.B = (B @ sp.diags(1.0 / colsum)).tocsr() if normalize else B.tocsr()
         self.Q = []
         for Ga in G:
             Qa = (self.C @ Ga).tocsr()
             cs = np.asarray(Qa.sum(axis=0)).ravel()
-            self.Q.append((Qa - sp.diags(cs)).tocsr())
+            self.Q.append((Qa - sp.diags(cs)).tocsr() if normalize else Qa)
+        self.G = G
         # quadrature sum of the kernel over the box for each particle (1 up to
         # the truncation and quadrature error): reported, then normalized away
         self.kernel_mass_error = float(np.abs(colsum - 1.0).max())

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from . import pathfile as PF
 from . import scene as S
@@ -39,6 +40,9 @@ U_LEN = "length"
 U_VEL = "length/time"
 U_E = "energy"
 UNITS_NOTE = "LAMMPS lj reduced units"
+CMAP = "Blues"
+ARROW = "#e66101"
+TS_COLOR = "crimson"
 
 
 # -- choice of images ----------------------------------------------------------
@@ -137,7 +141,7 @@ def _status(st: PF.PathState, tol) -> str:
     res = _fmt(st.residual)
     if st.converged:
         return f"converged, residual {res}"
-    t = f" > tol {tol:.3g}" if tol is not None else ""
+    t = f" > tol {tol:.3g}" if tol is not None and math.isfinite(st.residual) else ""
     return f"NOT converged, residual {res}{t}"
 
 
@@ -193,21 +197,23 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
     nrows = math.ceil(npan / ncols)
     aspect = min(max((y1 - y0) / (x1 - x0), 0.3), 3.0)
     pw = 3.0
-    fig = Figure(figsize=(pw * ncols + 1.2, (pw * aspect + 0.75) * nrows + 0.9), layout="constrained")
+    fig = Figure(figsize=(pw * ncols + 1.2, (pw * aspect + 0.5) * nrows + 0.9), layout="constrained")
     axs = fig.subplots(nrows, ncols, squeeze=False)
     flat = list(axs.ravel())
     im = quiv = None
+    contoured = False
     rmid = 0.5 * (sc.fluid.rho_v + sc.fluid.rho_l)
     for j, (i, (rho, v)) in enumerate(zip(idx, fields)):
         ax = flat[j]
         im = ax.imshow(rho.T, origin="lower", extent=plane.extent, vmin=rmin, vmax=rmax,
-                       cmap="viridis", interpolation="bilinear")
+                       cmap=CMAP, interpolation="bilinear")
         if rho.min() < rmid < rho.max():
-            ax.contour(xs, ys, rho.T, levels=[rmid], colors="w", linewidths=0.7, alpha=0.8)
+            ax.contour(xs, ys, rho.T, levels=[rmid], colors="k", linewidths=0.8, linestyles="--")
+            contoured = True
         if vtop > 0:
             vs = v[off::stride, off::stride]
             quiv = ax.quiver(qx, qy, vs[..., 0], vs[..., 1], angles="xy", scale_units="xy",
-                             scale=scale, color="k", width=0.006, headwidth=3.5, headlength=4,
+                             scale=scale, color=ARROW, width=0.007, headwidth=3.5, headlength=4,
                              headaxislength=3.5, minlength=0.0, pivot="middle")
         name = "A (vapor)" if i == 0 else "B (droplet)" if i == k - 1 else ""
         ts = i == s
@@ -217,17 +223,17 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
         elif name:
             head += f"  {name}"
         ax.set_title(f"{head}\nH−H_A = {_fmt(_rel_energy(st)[i])}, max|v_I| = {_fmt(float(st.vmax[i]))}",
-                     fontsize=9, color="crimson" if ts else "k", fontweight="bold" if ts else "normal")
+                     fontsize=9, color=TS_COLOR if ts else "k", fontweight="bold" if ts else "normal")
         if ts:
             for sp_ in ax.spines.values():
-                sp_.set_color("crimson")
+                sp_.set_color(TS_COLOR)
                 sp_.set_linewidth(2.0)
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         ax.set_aspect("equal")
         ax.tick_params(labelsize=8)
-        r, c = divmod(j, ncols)
-        if r == nrows - 1 or j + ncols >= len(idx):
+        c = j % ncols
+        if j + ncols > len(idx):
             ax.set_xlabel(f"x [{U_LEN}]", fontsize=9)
         if c == 0:
             ax.set_ylabel(f"y [{U_LEN}]", fontsize=9)
@@ -238,8 +244,8 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
     axp.plot(idx, dh[idx], "o", color="C0", ms=5)
     for j, i in enumerate(idx):
         axp.annotate(lab[j], (i, dh[i]), textcoords="offset points", xytext=(0, 6), ha="center",
-                     fontsize=9, color="crimson" if i == s else "C0")
-    axp.plot([s], [dh[s]], "*", color="crimson", ms=12)
+                     fontsize=9, color=TS_COLOR if i == s else "C0")
+    axp.plot([s], [dh[s]], "*", color=TS_COLOR, ms=12)
     axp.set_xlabel("image index", fontsize=9)
     axp.set_ylabel(f"H − H_A [{U_E}]", fontsize=9)
     axp.set_title("shown images on the path", fontsize=9)
@@ -250,14 +256,18 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
         ax.set_visible(False)
     d = sc.dimension
     cb = fig.colorbar(im, ax=flat[:len(idx)], shrink=0.9, pad=0.02)
-    cb.set_label(f"density ρ_I [mass/{U_LEN}^{d}]" + (" (white: ρ = (ρ_v+ρ_l)/2)" if True else ""))
+    cb.set_label(f"density ρ_I [mass/{U_LEN}{'²' if d == 2 else '³'}]")
     where = f", {plane.label}" if plane.label else ""
     if quiv is not None:
-        flat[0].quiverkey(quiv, 0.0, 1.0, vkey, f"v_I = {vkey:g} {U_VEL}", coordinates="figure",
-                          labelpos="E", fontproperties={"size": 9})
-        vnote = f"arrows: velocity v_I = m_I/ρ_I{' (in-plane)' if d == 3 else ''}, one scale for all panels"
+        flat[0].quiverkey(quiv, 0.93, 0.955, vkey, f"key: {vkey:g} {U_VEL}", coordinates="figure",
+                          labelpos="N", color=ARROW, fontproperties={"size": 9})
+        vnote = (f"arrows: velocity v_I = m_I/ρ_I{' (in-plane part)' if d == 3 else ''}, "
+                 "one scale for all panels (key at top right)"
+                 + ("; max|v_I| in titles: whole box" if d == 3 else ""))
     else:
         vnote = "velocity field zero in all shown images"
+    if contoured:
+        vnote += f";  dashed: ρ_I = (ρ_v+ρ_l)/2 = {rmid:g}"
     fig.suptitle(_title(sc, st, f"density and velocity along the path{where}", tol) + f"\n{vnote}",
                  fontsize=10)
     return _savefig(fig, out)
@@ -277,10 +287,10 @@ def fig_profile(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
     ax1, ax2 = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
     ax1.plot(x, dh, "o-", color="C0", ms=4, lw=1.5, label="H − H_A")
     ax1.axhline(0.0, color="0.6", lw=0.8, ls=":")
-    ax1.plot([s], [dh[s]], "*", color="crimson", ms=16, zorder=5, label="transition state")
+    ax1.plot([s], [dh[s]], "*", color=TS_COLOR, ms=16, zorder=5, label="transition state")
     for j, i in enumerate(idx):
-        ax1.annotate(lab[j], (i, dh[i]), textcoords="offset points", xytext=(0, -14), ha="center",
-                     fontsize=9, color="crimson" if i == s else "0.3")
+        ax1.annotate(lab[j], (i, dh[i]), textcoords="offset points", xytext=(7, 7), ha="center",
+                     fontsize=9, fontweight="bold", color=TS_COLOR if i == s else "0.25")
     bar = float(st.barrier)
     btxt = (f"barrier  H_TS − H_A = {_fmt(bar)} {U_E}\n"
             f"transition state: image {s}" + (" (an endpoint!)" if s in (0, k - 1) else ""))
@@ -289,19 +299,23 @@ def fig_profile(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
              bbox=dict(boxstyle="round", fc="w", ec="0.7"))
     if math.isfinite(bar) and s not in (0, k - 1):
         ax1.annotate("", xy=(s, dh[0] + bar), xytext=(s, dh[0]),
-                     arrowprops=dict(arrowstyle="<->", color="crimson", lw=1))
+                     arrowprops=dict(arrowstyle="<->", color=TS_COLOR, lw=1))
     ax1.set_ylabel(f"H − H_A [{U_E}]")
+    ax1.plot([], [], " ", label="a, b, ...: images of the snapshot figure")
     ax1.legend(loc="lower left", fontsize=9)
     ax1.grid(alpha=0.3)
     ax1.margins(y=0.15)
     ax2.plot(x, vmax, "s-", color="C1", ms=4, lw=1.5, label="max|v_I| on the quadrature grid")
-    ax2.plot([s], [vmax[s]], "*", color="crimson", ms=16, zorder=5)
+    ax2.plot([s], [vmax[s]], "*", color=TS_COLOR, ms=16, zorder=5)
+    for ax in (ax1, ax2):
+        ax.axvline(s, color=TS_COLOR, lw=0.8, ls=":", alpha=0.7)
     ax2.set_ylabel(f"max|v_I| [{U_VEL}]")
     ax2.set_xlabel("image index (A = 0, B = %d)" % (k - 1))
     ax2.set_ylim(bottom=0)
     ax2.legend(loc="upper right", fontsize=9)
     ax2.grid(alpha=0.3)
     ax2.set_xlim(-0.5, k - 0.5)
+    ax2.xaxis.set_major_locator(MaxNLocator(integer=True))
     fig.suptitle(_title(sc, st, "energy and velocity along the path", tol), fontsize=10)
     return _savefig(fig, out)
 
@@ -325,8 +339,14 @@ def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
         good = np.isfinite(res) & (res > 0)
         ax1.semilogy(it[:len(res)][good], res[good], "-", color="C0", lw=1.3, label="relative normal residual")
         if tol is not None:
-            ax1.axhline(tol, color="crimson", ls="--", lw=1, label=f"tolerance {tol:g}")
+            ax1.axhline(tol, color=TS_COLOR, ls="--", lw=1, label=f"tolerance {tol:g}")
         ax1.legend(loc="upper right", fontsize=9)
+    pa = sc.path
+    if pa.climb and n and it[0] <= pa.climb_after <= it[-1]:
+        for ax in (ax1, ax2):
+            ax.axvline(pa.climb_after, color="0.5", ls=":", lw=1)
+        ax1.text(pa.climb_after, 0.02, " climbing image on", transform=ax1.get_xaxis_transform(),
+                 fontsize=8, color="0.4", va="bottom")
     ax1.set_ylabel("residual (relative, dimensionless)")
     ax1.grid(alpha=0.3, which="both")
     if len(bar):
