@@ -19,7 +19,7 @@ def _path(a):
     sc = S.load(a.scene)
     try:
         res = run_path(sc, a.output, resume=a.resume, quiet=a.quiet, max_iter=a.max_iter)
-    except PathDiverged as e:
+    except (PathDiverged, FloatingPointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 3
     print(f"{sc.name}: barrier {res.barrier:.6g} (energy, lj units), relative residual "

@@ -64,12 +64,13 @@ def _say(msg, quiet):
         print(msg, file=sys.stderr, flush=True)
 
 
-def relax_endpoints(su: Setup, quiet=False):
+def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
     """Relaxed endpoints A (vapor) and B (droplet): dict name -> dict(m, P, info).
 
     B is relaxed first; its initial rate |b_0| is the scale of both residuals.
+    ``scene`` (default: the setup's) gives the [path] settings.
     """
-    sc = su.scene
+    sc = su.scene if scene is None else scene
     pa = sc.path
     dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
     out = {}
@@ -106,17 +107,17 @@ def _bar(total, desc, quiet):
     return tqdm(total=total, desc=desc, unit="it", file=sys.stderr, dynamic_ncols=True, leave=True)
 
 
-def _state(su: Setup, st: PathString, step, hist, ends, converged, ref):
+def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref):
     fl = su.flow
     H, F = step.H, step.F
     kin = fl.kinetic(st.M, st.P)
     return pathfile.PathState(
-        mass=st.M, momentum=st.P, positions=su.positions,
+        mass=st.M.copy(), momentum=st.P.copy(), positions=su.positions,
         energy=H, free_energy=F, kinetic=kin, vmax=fl.vmax(st.M, st.P),
         iteration=st.iteration, converged=converged,
         barrier=float(H[step.saddle] - H[0]), residual=step.residual / ref, residual_ref=ref,
         saddle_index=step.saddle, residual_A=ends["A"], residual_B=ends["B"],
-        method=su.scene.path.method, scene=su.scene.source, history=hist,
+        method=sc.path.method, scene=sc.source, history={k: list(v) for k, v in hist.items()},
     )
 
 
@@ -131,15 +132,19 @@ def run_path(scene: Scene, out, resume=False, quiet=False, max_iter=None, su: Se
     """
     own = su is None
     su = setup(scene) if own else su
+    if not own:
+        same = (su.scene.box == scene.box and su.scene.particles == scene.particles
+                and su.scene.fluid == scene.fluid and su.scene.dimension == scene.dimension)
+        if not same:
+            raise ValueError("run_path: the given setup was built for another box, fluid or particles")
     try:
-        return _run(su, out, resume, quiet, max_iter)
+        return _run(su, scene, out, resume, quiet, max_iter)
     finally:
         if own:
             su.close()
 
 
-def _run(su: Setup, out, resume, quiet, max_iter):
-    sc = su.scene
+def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter):
     pa = sc.path
     t0 = time.perf_counter()
     hist = {"residual": [], "barrier": [], "wall_time": []}
@@ -159,7 +164,7 @@ def _run(su: Setup, out, resume, quiet, max_iter):
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
         _say(f"resuming {out} at iteration {it0}", quiet)
     else:
-        e = relax_endpoints(su, quiet)
+        e = relax_endpoints(su, quiet, sc)
         M, P = linear_string(e["A"]["m"], e["A"]["P"], e["B"]["m"], e["B"]["P"], pa.images)
         ends = {"A": e["A"]["info"]["residual"], "B": e["B"]["info"]["residual"]}
         ref = None
@@ -206,7 +211,7 @@ def _run(su: Setup, out, resume, quiet, max_iter):
         if converged:
             break
         if st.iteration % pa.checkpoint_every == 0:
-            good = _state(su, st, step, hist, ends, False, ref)
+            good = _state(su, sc, st, step, hist, ends, False, ref)
             pathfile.write(out, good)
     if bar is not None:
         bar.close()
@@ -214,7 +219,7 @@ def _run(su: Setup, out, resume, quiet, max_iter):
     fr, H, F = st.evaluate()
     final = StringStep(step.residual if step else np.nan, H, F, int(np.argmax(H[1:-1])) + 1,
                        step.climbing if step else False)
-    res = _state(su, st, final, hist, ends, converged, ref if ref else 1.0)
+    res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0)
     pathfile.write(out, res)
     if not converged:
         _say(f"warning: not converged after {st.iteration} iterations (relative residual "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -32,3 +34,27 @@ def make_system():
     yield _make
     for s in made:
         s.close()
+
+
+SMALL_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           "inputs", "scenes", "droplet-2d-small.toml")
+
+
+@pytest.fixture(scope="session")
+def small_path(tmp_path_factory):
+    """The converged path of the main-job scene (droplet-2d-small), computed once per
+    session: dict(setup, state, file, wall)."""
+    import time
+
+    from pyworkflow import driver
+    from pyworkflow import scene as S
+
+    sc = S.load(SMALL_SCENE)
+    su = driver.setup(sc)
+    out = tmp_path_factory.mktemp("small_path") / "path.h5"
+    t = time.perf_counter()
+    st = driver.run_path(sc, str(out), quiet=True, su=su)
+    wall = time.perf_counter() - t
+    assert st.converged, f"string not converged: residual {st.residual:.2e}"
+    yield {"setup": su, "state": st, "file": str(out), "wall": wall}
+    su.close()

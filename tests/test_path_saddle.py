@@ -1,7 +1,7 @@
 """Independent checks of the string's transition state (DESIGN.md §3 (ix), "Cross-check",
 "A solid check..."), on the small 2D droplet scene with real LAMMPS.
 
-The path is computed once per module (``driver.run_path``, ~15 s); the checks then take
+The path is computed once per test session (fixture ``small_path`` in conftest.py, ~15 s); the checks then take
 a few seconds: a Newton-Krylov solve of mu = dF_h/dm = const at P = 0 from the highest
 image, its Hessian modes, and the downhill flow from the images on either side.
 """
@@ -20,14 +20,8 @@ SCENE = Path(__file__).resolve().parents[1] / "inputs" / "scenes" / "droplet-2d-
 
 
 @pytest.fixture(scope="module")
-def path(tmp_path_factory):
-    sc = scene_mod.load(SCENE)
-    su = driver.setup(sc)
-    out = tmp_path_factory.mktemp("saddle") / "path.h5"
-    st = driver.run_path(sc, str(out), quiet=True, su=su)
-    assert st.converged, f"string not converged: residual {st.residual:.2e}"
-    yield su, st
-    su.close()
+def path(small_path):
+    return small_path["setup"], small_path["state"]
 
 
 @pytest.fixture(scope="module")
