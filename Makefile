@@ -8,8 +8,10 @@ STAMP   := $(VENV)/.deps-stamp
 SOURCES := $(wildcard lammps_plugin/*.cpp lammps_plugin/*.h lammps_plugin/CMakeLists.txt \
            pyworkflow/*.py) pyproject.toml
 SCENE   ?= inputs/scenes/droplet-2d-small.toml
+NAME    := $(basename $(notdir $(SCENE)))
+OUT     ?= out
 
-.PHONY: install run test bench clean
+.PHONY: install run test bench demo-lmp clean
 
 $(STAMP):
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -23,9 +25,15 @@ $(VENV)/.install-stamp: $(STAMP) $(SOURCES)
 
 install: $(VENV)/.install-stamp
 
-# Main job on the small default scene.
+# Main job: the minimum action path of the small default scene, its file and figures.
 run: install
-	$(VENV)/bin/lmp -in inputs/in.droplet2d -log none
+	mkdir -p $(OUT)
+	$(VPY) -m pyworkflow path $(SCENE) -o $(OUT)/$(NAME).h5
+	$(VPY) -m pyworkflow report $(OUT)/$(NAME).h5
+
+# A plain LAMMPS run with the pair style: a 2D droplet relaxing in its vapor.
+demo-lmp: install
+	mkdir -p $(OUT) && cd $(OUT) && $(abspath $(VENV))/bin/lmp -in $(abspath inputs/in.droplet2d) -log none
 
 # The test suite (what CI runs).
 test: install
@@ -33,6 +41,7 @@ test: install
 
 bench: install
 	$(VPY) analysis/bench_pair.py
+	$(VPY) analysis/bench_path.py
 
 clean:
 	rm -rf build $(VENV)/.install-stamp

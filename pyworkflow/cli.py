@@ -2,7 +2,9 @@
 
 * ``path SCENE.toml -o OUT.h5 [--resume] [--max-iter N] [--quiet]``: minimum action path;
 * ``report OUT.h5 [-o DIR]``: figures of a path file (snapshots, H and max|v| along it);
-* ``check SCENE.toml``: validate a scene file and print what it sets up.
+* ``check SCENE.toml``: validate a scene file and print what it sets up;
+* ``dynamics SCENE.toml [-o OUTDIR] [--steps N] [--quiet]``: particle dynamics of a scene
+  (trajectory.lammpstrj and summary.h5 in OUTDIR, default ./dynamics-NAME).
 """
 
 from __future__ import annotations
@@ -53,6 +55,22 @@ def _check(a):
     return 0
 
 
+def _dynamics(a):
+    from . import scene as S
+    from .dynamics import run_dynamics
+
+    sc = S.load(a.scene)
+    out = a.outdir or f"dynamics-{sc.name}"
+    res = run_dynamics(sc, out, steps=a.steps, quiet=a.quiet)
+    th = res.thermo
+    print(f"{sc.name}: {int(th['step'][-1])} steps of dt {sc.dynamics.dt} "
+          f"({'noise kT ' + repr(sc.fluid.kT) if sc.fluid.kT > 0 else 'deterministic'}"
+          f"{', shear' if sc.shear is not None else ''}), pe {th['pe'][0]:.8g} -> "
+          f"{th['pe'][-1]:.8g}, ke {th['ke'][-1]:.4g} (lj units), {res.wall_time:.1f} s "
+          f"-> {res.trajectory}, {res.summary}")
+    return 0
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m pyworkflow", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -71,6 +89,13 @@ def main(argv=None):
     c = sub.add_parser("check", help="validate a scene file")
     c.add_argument("scene")
     c.set_defaults(func=_check)
+    y = sub.add_parser("dynamics", help="particle dynamics of a scene (trajectory + summary)")
+    y.add_argument("scene")
+    y.add_argument("-o", "--outdir", default=None,
+                   help="output folder (default: ./dynamics-NAME)")
+    y.add_argument("--steps", type=int, default=None, help="override dynamics.steps")
+    y.add_argument("--quiet", action="store_true", help="no progress bar")
+    y.set_defaults(func=_dynamics)
     a = p.parse_args(argv)
     from .scene import SceneError
 

@@ -17,6 +17,7 @@ only needs to provide the same method.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +87,7 @@ class FixedEngine:
         if not np.array_equal(ids, np.arange(1, n + 1)):
             raise RuntimeError("LAMMPS reordered the atoms: expected creation order")
         self.calls = 0
+        self.lammps_time = 0.0  # wall seconds spent inside LAMMPS force evaluations
         self._cached = None
 
     def _views(self):
@@ -104,7 +106,9 @@ class FixedEngine:
         rmass, v, fc, ff, mu = self._views()
         rmass[:] = m
         np.divide(P, m[:, None], out=v[:, : self.dim])
+        t = time.perf_counter()
         self.sys.lmp.command("run 1 pre no post no")
+        self.lammps_time += time.perf_counter() - t
         self.calls += 1
         return fc, ff, mu, float(self.sys.lmp.get_thermo("pe"))
 

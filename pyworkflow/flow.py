@@ -36,6 +36,22 @@ class Flow:
     def forces(self, M, P) -> ImageForces:
         return self.engine.evaluate_images(M, P)
 
+    def evaluate(self, M, P):
+        """Forces of K images and the parts of their rates that are odd and even in the
+        sign s of the flow: b(s) = (s dm_odd, s dP_odd + dP_even).  Returns
+        (ImageForces, dm_odd (K, N), dP_odd (K, N, d), dP_even (K, N, d))."""
+        fr = self.engine.evaluate_images(M, P)
+        Mt, Pt = M.T, P.transpose(1, 2, 0)
+        dm_odd, dP_odd = self.g.field_rate(Mt, Pt, Pt / Mt[:, None, :], fr.fc.transpose(1, 2, 0))
+        dP_even = np.stack([self.g.B @ fr.ff[:, :, a].T for a in range(self.g.dim)], axis=1)
+        return (fr, np.ascontiguousarray(dm_odd.T), np.ascontiguousarray(dP_odd.transpose(2, 0, 1)),
+                np.ascontiguousarray(dP_even.transpose(2, 0, 1)))
+
+    @staticmethod
+    def combine(dm_odd, dP_odd, dP_even, sign):
+        s = np.asarray(sign, dtype=float)
+        return s[:, None] * dm_odd, s[:, None, None] * dP_odd + dP_even
+
     # -- rates ---------------------------------------------------------------
     def rates(self, M, P, fr: ImageForces, sign):
         """Field rates (bm (K, N), bP (K, N, d)) of the flow with per-image ``sign``."""

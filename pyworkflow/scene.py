@@ -83,7 +83,8 @@ class PathSettings:
     """Settings of the projected string iteration (DESIGN.md §3)."""
 
     images: int
-    method: str = "projected"  # "projected" (upwind tangent) or "simplified"
+    method: str = "projected"  # "projected" (normal component) or "simplified" (full force)
+    tangent: str = "upwind"  # "upwind" (by energy) or "centered"
     dt: float = 0.05  # pseudo-time step (time units)
     max_iter: int = 3000
     tol: float = 1e-3  # relative normal residual at convergence
@@ -220,6 +221,8 @@ def validate(s: Scene) -> Scene:
         raise SceneError(f"'path.images' must be >= 3, got {pa.images}")
     if pa.method not in ("projected", "simplified"):
         raise SceneError(f"'path.method' must be \"projected\" or \"simplified\", got {pa.method!r}")
+    if pa.tangent not in ("upwind", "centered"):
+        raise SceneError(f"'path.tangent' must be \"upwind\" or \"centered\", got {pa.tangent!r}")
     _num(pa.dt, "path.dt", positive=True)
     _num(pa.max_iter, "path.max_iter", positive=True, integer=True)
     _num(pa.tol, "path.tol", positive=True)
@@ -247,6 +250,8 @@ def validate(s: Scene) -> Scene:
     _num(dy.steps, "dynamics.steps", positive=True, integer=True)
     _num(dy.dt, "dynamics.dt", positive=True)
     _num(dy.seed, "dynamics.seed", positive=True, integer=True)
+    _num(dy.thermo_every, "dynamics.thermo_every", positive=True, integer=True)
+    _num(dy.dump_every, "dynamics.dump_every", positive=True, integer=True)
     if dy.initial not in ("droplet", "uniform"):
         raise SceneError(f"'dynamics.initial' must be \"droplet\" or \"uniform\", got {dy.initial!r}")
     return s

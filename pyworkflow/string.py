@@ -67,9 +67,10 @@ class PathString:
         return np.concatenate([[0.0], np.cumsum(seg)])
 
     def tangents(self, H):
-        """Unit tangents of the K-2 interior images, upwind by energy: the difference
+        """Unit tangents of the K-2 interior images.  ``upwind``: the difference
         towards the neighbour of higher H; at a local extremum of H the two
-        differences weighted by the energy changes (Henkelman and Jonsson)."""
+        differences weighted by the energy changes (Henkelman and Jonsson).
+        ``centered``: X_{k+1} - X_{k-1}."""
         dM = np.diff(self.M, axis=0)  # (K-1, N): X_{k+1} - X_k
         dP = np.diff(self.P, axis=0)
         pm, pP, qm, qP = dM[1:], dP[1:], dM[:-1], dP[:-1]  # forward / backward of interior k
@@ -78,8 +79,11 @@ class PathString:
         down = (hp < h0) & (h0 < hm)
         a, b = np.abs(hp - h0), np.abs(hm - h0)
         dmax, dmin = np.maximum(a, b), np.minimum(a, b)
-        wf = np.where(up, 1.0, np.where(down, 0.0, np.where(hp > hm, dmax, dmin)))
-        wb = np.where(up, 0.0, np.where(down, 1.0, np.where(hp > hm, dmin, dmax)))
+        if self.s.tangent == "centered":
+            wf = wb = np.ones_like(h0)
+        else:
+            wf = np.where(up, 1.0, np.where(down, 0.0, np.where(hp > hm, dmax, dmin)))
+            wb = np.where(up, 0.0, np.where(down, 1.0, np.where(hp > hm, dmin, dmax)))
         tm = wf[:, None] * pm + wb[:, None] * qm
         tP = wf[:, None, None] * pP + wb[:, None, None] * qP
         nrm = self.flow.norm(tm, tP)
@@ -110,20 +114,23 @@ class PathString:
         self.M, self.P = newM, newP
 
     # -- one iteration ---------------------------------------------------------
+    def energies(self, fr):
+        F = np.concatenate([[self.F_end[0]], fr.free_energy, [self.F_end[1]]])
+        return F + self.flow.kinetic(self.M, self.P), F
+
     def evaluate(self):
         """Forces and energies of the interior images; returns (fr, H (K,), F (K,))."""
         fr = self.flow.forces(self.M[1:-1], self.P[1:-1])
-        F = np.concatenate([[self.F_end[0]], fr.free_energy, [self.F_end[1]]])
-        H = F + self.flow.kinetic(self.M, self.P)
-        return fr, H, F
+        return (fr,) + self.energies(fr)
 
     def step(self) -> StringStep:
         fl = self.flow
-        fr, H, F = self.evaluate()
         inner = slice(1, self.K - 1)
+        fr, *parts = fl.evaluate(self.M[inner], self.P[inner])
+        H, F = self.energies(fr)
         ks = int(np.argmax(H[inner])) + 1
         sign = np.where(np.arange(1, self.K - 1) < ks, -1.0, 1.0)
-        bm, bP = fl.rates(self.M[inner], self.P[inner], fr, sign)
+        bm, bP = fl.combine(*parts, sign)
         tm, tP = self.tangents(H)
         proj = fl.inner(bm, bP, tm, tP)
         climbing = bool(self.s.climb and self.iteration >= self.s.climb_after)
