@@ -62,6 +62,8 @@ def _dynamics(a):
     sc = S.load(a.scene)
     out = a.outdir or f"dynamics-{sc.name}"
     res = run_dynamics(sc, out, steps=a.steps, quiet=a.quiet)
+    if res.rank != 0:
+        return 0
     th = res.thermo
     print(f"{sc.name}: {int(th['step'][-1])} steps of dt {sc.dynamics.dt} "
           f"({'noise kT ' + repr(sc.fluid.kT) if sc.fluid.kT > 0 else 'deterministic'}"

@@ -208,6 +208,7 @@ class DynamicsResult:
     summary: Path
     thermo: dict
     wall_time: float
+    rank: int = 0  # MPI rank of this process (only rank 0 writes the summary)
 
 
 def write_summary(path, run: DynamicsRun, wall_time: float = 0.0):
@@ -283,4 +284,5 @@ def run_dynamics(scene, outdir, steps: int | None = None, quiet: bool = False,
         wall = time.time() - t0
         write_summary(summ, run, wall)
         th = run.thermo()
-    return DynamicsResult(outdir, traj, summ, th, wall)
+        rank = run.rank
+    return DynamicsResult(outdir, traj, summ, th, wall, rank)

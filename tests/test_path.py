@@ -138,3 +138,14 @@ def test_cli_path_and_errors(tmp_path):
                         "--max-iter", "3", "--quiet"], capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 2, r.stderr  # ran, not converged after 3 iterations
     assert "barrier" in r.stdout and pathfile.read(out).iteration == 3
+
+
+def test_doubling_the_images_keeps_the_barrier(small_path, tmp_path):
+    """10 and 20 images give the same barrier within 0.5 %: the climbing image sits on
+    the saddle whatever the resolution of the string (measured: 0.02 %; 40 images in
+    analysis/study_string_variants.py differ by 0.01 %)."""
+    sc = S.parse(open(SMALL_SCENE).read().replace("images = 20", "images = 10"))
+    st10 = driver.run_path(sc, str(tmp_path / "k10.h5"), quiet=True, su=small_path["setup"])
+    st20 = small_path["state"]
+    assert st10.converged
+    assert abs(st10.barrier - st20.barrier) < 5e-3 * st20.barrier
