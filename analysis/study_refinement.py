@@ -51,13 +51,16 @@ def main():
             print(f"{h:8.4f} {1.2 * h:6.3f} {n:6d} {sc.path.dt:7.4f} {st.iteration:5d} {str(st.converged):>5s} "
                   f"{st.barrier:10.5f} {time.perf_counter() - t:7.1f}", flush=True)
     if len(rows) >= 3:
-        (h1, b1), (h2, b2), (h3, b3) = rows[-3:]
-        d1, d2 = b1 - b2, b2 - b3
-        if d1 * d2 > 0:
-            p = math.log(abs(d1 / d2)) / math.log(h1 / h2) if abs(h1 / h2 - h2 / h3) < 1e-9 else float("nan")
-            print(f"differences {d1:.5f}, {d2:.5f}; observed order (equal ratios only) {p:.2f}")
-        else:
-            print(f"differences {d1:.5f}, {d2:.5f}: not monotone")
+        import numpy as np
+        from scipy.optimize import curve_fit
+
+        h = np.array([r[0] for r in rows])
+        b = np.array([r[1] for r in rows])
+        (b0, c, p), _ = curve_fit(lambda h, b0, c, p: b0 + c * h**p, h, b, p0=(b[-1], 0.3, 2.0))
+        print(f"fit barrier = b0 + c h^p: b0 = {b0:.4f} (h -> 0), c = {c:.3f}, p = {p:.2f}")
+        A = np.vstack([np.ones_like(h), h**2]).T
+        b0_2, c2 = np.linalg.lstsq(A, b, rcond=None)[0]
+        print(f"fit with p = 2: b0 = {b0_2:.4f}, c = {c2:.3f}; max misfit {np.abs(A @ [b0_2, c2] - b).max():.1e}")
 
 
 if __name__ == "__main__":

@@ -117,7 +117,7 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
         iteration=st.iteration, converged=converged,
         barrier=float(H[step.saddle] - H[0]), residual=step.residual / ref, residual_ref=ref,
         saddle_index=step.saddle, residual_A=ends["A"], residual_B=ends["B"],
-        method=sc.path.method, scene=sc.source, history={k: list(v) for k, v in hist.items()},
+        method=sc.path.method, climbing=st.climbing, scene=sc.source, history={k: list(v) for k, v in hist.items()},
     )
 
 
@@ -161,6 +161,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter):
         ends = {"A": old.residual_A, "B": old.residual_B}
         ref = old.residual_ref
         it0 = old.iteration
+        climbing = old.climbing
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
         _say(f"resuming {out} at iteration {it0}", quiet)
     else:
@@ -169,10 +170,12 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter):
         ends = {"A": e["A"]["info"]["residual"], "B": e["B"]["info"]["residual"]}
         ref = None
         it0 = 0
+        climbing = False
     fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
     FA, FB = fend.free_energy
     st = PathString(su.flow, M, P, pa, FA, FB)
     st.iteration = it0
+    st.climbing = climbing
     total = pa.max_iter if max_iter is None else max_iter
     bar = _bar(total, f"path {sc.name}", quiet)
     if bar is not None:
@@ -183,6 +186,9 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter):
     step = None
     while st.iteration < total:
         M_prev, P_prev = st.M.copy(), st.P.copy()
+        if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
+                and hist["residual"][-1] < pa.climb_below):
+            st.climbing = True
         step = st.step()
         if ref is None:
             ref = step.residual if step.residual > 0 else 1.0

@@ -5,7 +5,8 @@ Layout (K images, N particles, d dimensions, I iterations):
 * attributes: ``barrier`` (H at the transition state minus H at endpoint A, energy),
   ``converged`` (bool), ``scene`` (the TOML text), and also ``iteration``,
   ``saddle_index``, ``residual`` (relative normal residual), ``residual_ref``,
-  ``residual_A``, ``residual_B`` (endpoint residuals), ``method``, ``version``;
+  ``residual_A``, ``residual_B`` (endpoint residuals), ``method``, ``climbing``
+  (whether the climbing image is on), ``version``;
 * ``images/energy`` H, ``images/free_energy`` F_h, ``images/kinetic`` sum P^2/2m
   (energy), ``images/vmax`` max |v_I| on the quadrature grid (length/time): (K,);
 * ``images/mass`` (K, N) mass; ``images/momentum`` (K, N, d) mass*length/time;
@@ -44,6 +45,7 @@ class PathState:
     residual_A: float = float("nan")
     residual_B: float = float("nan")
     method: str = ""
+    climbing: bool = False
     scene: str = ""
     history: dict = field(default_factory=lambda: {"residual": [], "barrier": [], "wall_time": []})
 
@@ -60,6 +62,7 @@ def write(path, st: PathState):
         for k in ("residual", "residual_ref", "residual_A", "residual_B"):
             f.attrs[k] = float(getattr(st, k))
         f.attrs["method"] = st.method
+        f.attrs["climbing"] = bool(st.climbing)
         f.attrs["version"] = __version__
         g = f.create_group("images")
         for k in ("energy", "free_energy", "kinetic", "vmax"):
@@ -94,6 +97,7 @@ def read(path) -> PathState:
             residual_A=float(a.get("residual_A", np.nan)),
             residual_B=float(a.get("residual_B", np.nan)),
             method=str(a.get("method", "")),
+            climbing=bool(a.get("climbing", False)),
             scene=str(a["scene"]),
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
         )

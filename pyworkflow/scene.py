@@ -90,7 +90,8 @@ class PathSettings:
     tol: float = 1e-3  # relative normal residual at convergence
     momentum_weight: float | str = "auto"  # lambda of |d rho|^2 + lambda |d m|^2
     climb: bool = True
-    climb_after: int = 100  # iterations before the climbing image is switched on
+    climb_after: int = 100  # iterations before the climbing image may be switched on
+    climb_below: float = 1e-2  # ... and only once the relative residual is below this
     reparam: str = "linear"  # "linear" or "cubic" arc-length interpolation
     droplet_radius: float | str = "auto"  # initial droplet radius of endpoint B
     relax_dt: float | str = "auto"  # step of the endpoint relaxation (default: dt)
@@ -228,6 +229,8 @@ def validate(s: Scene) -> Scene:
     _num(pa.tol, "path.tol", positive=True)
     if pa.momentum_weight != "auto":
         _num(pa.momentum_weight, "path.momentum_weight", positive=True)
+    _num(pa.climb_after, "path.climb_after", nonneg=True, integer=True)
+    _num(pa.climb_below, "path.climb_below", positive=True)
     if pa.reparam not in ("linear", "cubic"):
         raise SceneError(f"'path.reparam' must be \"linear\" or \"cubic\", got {pa.reparam!r}")
     if pa.droplet_radius != "auto":

@@ -9,7 +9,8 @@ Each iteration:
 3. the unit tangent tau_k: upwind by energy (``method = "projected"``: the neighbour of
    higher H, Henkelman-Jonsson weighting at extrema) and the update with the normal
    component b - <b, tau> tau; or (``"simplified"``) the full b;
-4. the climbing image (after ``climb_after`` iterations): k* moves with
+4. the climbing image (after ``climb_after`` iterations, once the relative residual
+   is below ``climb_below``; it stays on then): k* moves with
    b - 2 <b, tau> tau, i.e. up along the string and down across it;
 5. reparametrization to equal arc length (linear or cubic in the arc length), on
    each side of k* separately when it climbs;
@@ -58,6 +59,7 @@ class PathString:
         self.F_end = (float(FA), float(FB))
         self.iteration = 0
         self.last: StringStep | None = None
+        self.climbing = False  # switched on by the driver (see PathSettings.climb_*)
 
     # -- geometry of the string ------------------------------------------------
     def arclength(self):
@@ -133,7 +135,7 @@ class PathString:
         bm, bP = fl.combine(*parts, sign)
         tm, tP = self.tangents(H)
         proj = fl.inner(bm, bP, tm, tP)
-        climbing = bool(self.s.climb and self.iteration >= self.s.climb_after)
+        climbing = bool(self.s.climb and self.climbing)
         nm = bm - proj[:, None] * tm
         nP = bP - proj[:, None, None] * tP
         if self.s.method == "projected":
