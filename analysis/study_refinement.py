@@ -14,7 +14,6 @@ Run:  PYTHONPATH=. .venv/bin/python analysis/study_refinement.py [--spacings 0.5
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import tempfile

@@ -8,13 +8,10 @@ overridden on the command line).  Units: LAMMPS lj.
 
 from __future__ import annotations
 
-import os
 import subprocess
-import sys
 import warnings
 from pathlib import Path
 
-import h5py
 import MDAnalysis as mda
 import numpy as np
 import pytest

@@ -13,8 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pyworkflow import driver, saddle
-from pyworkflow import scene as scene_mod
+from pyworkflow import saddle
 
 SCENE = Path(__file__).resolve().parents[1] / "inputs" / "scenes" / "droplet-2d-small.toml"
 

@@ -10,12 +10,7 @@ import re
 import numpy as np
 import pytest
 
-from pyworkflow import endpoints
 from pyworkflow import scene as S
-from pyworkflow.engine import FixedEngine, pair_settings
-from pyworkflow.kernel import Kernel
-from pyworkflow.lattice import positions
-from pyworkflow.remap import Geometry
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = sorted(glob.glob(os.path.join(ROOT, "inputs", "scenes", "*.toml")))
