@@ -3,6 +3,7 @@
 Not run in CI.  Usage::
 
     .venv/bin/python analysis/study_nve_drift.py [--T 2.0] [--no3d] [--dts 0.02 0.01 0.005 0.0025]
+                                                 [--kernel gaussian|tapered]
 
 Scene: double well A = 0.5, rho_v = 1, rho_l = 3, kappa = 1, sigma = 0.6, square
 (2D) / simple cubic (3D) lattice of spacing 0.5, masses m_i = rho(r_i) spacing^d with
@@ -37,13 +38,13 @@ SIGMA, SPACING, KAPPA = 0.6, 0.5, 1.0
 FE = ("doublewell", 0.5, 1.0, 3.0)
 
 
-def droplet_nve(dt, T, cutoff, dim, L, R, w=1.0, delta=0.8):
+def droplet_nve(dt, T, cutoff, dim, L, R, w=1.0, delta=0.8, kernel="gaussian"):
     box = (L,) * dim
     x0 = square_lattice(box, SPACING)
     r = np.linalg.norm(x0 - np.array(box) / 2, axis=1)
     m = (2.0 - np.tanh((r - R) / w)) * SPACING**dim
     rc = cutoff
-    pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, cutoff=cutoff)
+    pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, cutoff=cutoff, kernel=kernel)
 
     def minimg(d):
         return d - L * np.round(d / L)
@@ -101,6 +102,8 @@ def main():
     ap.add_argument("--T", type=float, default=2.0, help="physical time (lj time units)")
     ap.add_argument("--dts", type=float, nargs="+", default=[0.02, 0.01, 0.005, 0.0025])
     ap.add_argument("--no3d", action="store_true")
+    ap.add_argument("--kernel", default="gaussian", choices=["gaussian", "tapered"],
+                    help="tapered: W, W', W'' vanish at the cutoff (pair_style ... kernel tapered)")
     args = ap.parse_args()
 
     scenes = [(2, 16.0, 3.0)] + ([] if args.no3d else [(3, 8.0, 2.0)])
@@ -110,13 +113,13 @@ def main():
         f"{'r_win':>6} {'full':>9} {'r_full':>6} {'full/K':>8} {'full/E0':>8} {'smooth':>9} "
         f"{'ncross':>6} {'wall_s':>6}"
     )
-    print(f"NVE drift, T = {args.T} (lj time), energies in lj energy units (totals)")
+    print(f"NVE drift, {args.kernel} kernel, T = {args.T} (lj time), energies in lj energy units (totals)")
     print(head)
     print("-" * len(head))
     for dim, L, R in scenes:
         for factor in (3.0, 2.0):
             rc = factor * SIGMA
-            runs = [droplet_nve(dt, args.T, rc, dim, L, R) for dt in dts]
+            runs = [droplet_nve(dt, args.T, rc, dim, L, R, kernel=args.kernel) for dt in dts]
             firsts = [np.argmax(r["nc"] > 0) * dt if r["nc"].any() else np.inf for r, dt in zip(runs, dts)]
             tx = min(firsts)
             # window: the coarsest-grid time strictly before the first crossing, minus one step

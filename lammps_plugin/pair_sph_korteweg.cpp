@@ -50,6 +50,8 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   kT = 0.0;
   seed = 0;
   split_flag = 0;
+  taper_flag = 0;
+  wnorm = w0 = 0.0;
 
   nmax = 0;
   custom_nmax = 0;
@@ -209,7 +211,6 @@ void PairSPHKorteweg::density_pass()
   const int *ilist = list->ilist;
   const int *numneigh = list->numneigh;
   int **firstneigh = list->firstneigh;
-  const double two_s2 = 2.0 * inv_s2;
 
   // room for every listed pair (those within the cutoff are kept for pass 2)
   if (inum + 1 > maxfirst) {
@@ -234,7 +235,7 @@ void PairSPHKorteweg::density_pass()
     const int i = ilist[ii];
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
     const double mi = rmass[i];
-    double ri = mi * wnorm, gx = 0.0, gy = 0.0, gz = 0.0;
+    double ri = mi * w0, gx = 0.0, gy = 0.0, gz = 0.0;
     const int *jlist = firstneigh[i];
     const int jnum = numneigh[i];
     pair_first[ii] = k;
@@ -244,12 +245,13 @@ void PairSPHKorteweg::density_pass()
       const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
       const double rsq = dx * dx + dy * dy + dz * dz;
       if (rsq >= cutsq_global) continue;
-      const double w = wnorm * std::exp(-rsq * inv_s2);
+      const double w = kern.w(rsq);
       pair_j[k] = j;
       pair_w[k] = w;
       k++;
       const double mj = rmass[j];
-      const double dw = two_s2 * w;    // grad W(r_i - r_j) = -dw * (x_i - x_j)
+      double dw, g2;    // grad W(r_i - r_j) = -dw * (x_i - x_j)
+      kern.derivs(rsq, w, dw, g2);
       ri += mj * w;
       gx -= mj * dw * dx;
       gy -= mj * dw * dy;
@@ -337,14 +339,12 @@ void PairSPHKorteweg::force_pass()
       mu[i] = 0.0;
     }
     // explicit part and self term of dF_h/dm_i
-    for (int i = 0; i < nlocal; i++) mu[i] = phi[i] / rmass[i] + acoef[i] * wnorm;
+    for (int i = 0; i < nlocal; i++) mu[i] = phi[i] / rmass[i] + acoef[i] * w0;
   }
 
   const int inum = list->inum;
   const int *ilist = list->ilist;
 
-  const double two_s2 = 2.0 * inv_s2;
-  const double four_s4 = 4.0 * inv_s2 * inv_s2;
   // friction tensor alpha I + beta e e with alpha = 1, beta = d + 2 (see doc)
   const double alpha = 1.0, beta = dim + 2.0;
   const double sq_a = std::sqrt(alpha), sq_ab = std::sqrt(alpha + beta);
@@ -374,13 +374,15 @@ void PairSPHKorteweg::force_pass()
       const double mj = rmass[j];
 
       // conservative pair force on i (antisymmetric): with u = m_j h_i - m_i h_j,
-      // F = W [ (2/s^2)(a_i m_j + a_j m_i) - (4/s^4)(r.u) ] r + W (2/s^2) u
+      // F = [ g1 (a_i m_j + a_j m_i) - g2 (r.u) ] r + g1 u   (g1 = -W'/r; for the
+      // plain Gaussian g1 = 2W/s^2, g2 = 4W/s^4)
+      double cu, g2;
+      kern.derivs(rsq, w, cu, g2);
       const double ux = mj * hix - mi * hvec[j][0];
       const double uy = mj * hiy - mi * hvec[j][1];
       const double uz = mj * hiz - mi * hvec[j][2];
       const double rdu = dx * ux + dy * uy + dz * uz;
-      const double cr = w * (two_s2 * (ai * mj + acoef[j] * mi) - four_s4 * rdu);
-      const double cu = w * two_s2;
+      const double cr = cu * (ai * mj + acoef[j] * mi) - g2 * rdu;
       const double fcx = cr * dx + cu * ux;
       const double fcy = cr * dy + cu * uy;
       const double fcz = cr * dz + cu * uz;
@@ -392,7 +394,7 @@ void PairSPHKorteweg::force_pass()
       }
 
       if (FRICTION) {
-        // gamma = c_ij eta_ij, c_ij = m_i m_j (-W'/r) / (rho_i rho_j), -W'/r = 2 W / s^2
+        // gamma = c_ij eta_ij, c_ij = m_i m_j (-W'/r) / (rho_i rho_j), -W'/r = g1
         const double gam = mi * mj * cu / (rhoi * rho[j]) * 0.5 * (etai + eta_at[j]);
         const double vx = v[i][0] - v[j][0], vy = v[i][1] - v[j][1], vz = v[i][2] - v[j][2];
         const double evr = rsq > 0.0 ? (dx * vx + dy * vy + dz * vz) / rsq : 0.0;
@@ -480,6 +482,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   kT = 0.0;
   seed = 0;
   split_flag = 0;
+  taper_flag = 0;
   fe = FreeEnergy();
   visc = Viscosity();
   int have_fe = 0, have_etarho = 0, have_seed = 0;
@@ -585,6 +588,17 @@ void PairSPHKorteweg::settings(int narg, char **arg)
                    arg[iarg + 3]);
       have_seed = 1;
       iarg += 4;
+    } else if (kw == "kernel") {
+      need(iarg, 1, "kernel");
+      const std::string kind = arg[iarg + 1];
+      if (kind == "gaussian")
+        taper_flag = 0;
+      else if (kind == "tapered")
+        taper_flag = 1;
+      else
+        error->all(FLERR, "Pair style sph/korteweg: unknown kernel '{}' (use gaussian or tapered)",
+                   kind);
+      iarg += 2;
     } else if (kw == "split") {
       need(iarg, 1, "split");
       split_flag = utils::logical(FLERR, arg[iarg + 1], false, lmp);
@@ -684,7 +698,9 @@ void PairSPHKorteweg::init_style()
                update->dt);
 
   const int dim = domain->dimension;
-  wnorm = kernel_norm(dim, sigma, cut_global);
+  kern.init(dim, sigma, cut_global, taper_flag);
+  wnorm = kern.c;
+  w0 = kern.w(0.0);
   inv_s2 = 1.0 / (sigma * sigma);
   cutsq_global = cut_global * cut_global;
 

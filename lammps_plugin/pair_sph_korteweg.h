@@ -41,9 +41,11 @@ class PairSPHKorteweg : public Pair {
   double kT;             // noise temperature (0: no noise)
   int seed;
   int split_flag;        // keep F^C, friction and mu in separate per-atom arrays
+  int taper_flag;        // kernel tapered (C^2 at the cutoff) instead of the cut Gaussian
 
   // derived
-  double wnorm, inv_s2, cutsq_global;
+  SPHK::Kernel kern;
+  double wnorm, w0, inv_s2, cutsq_global;    // kernel constant c, W(0), 1/sigma^2, rc^2
 
   // per-atom arrays (local + ghost)
   int nmax;

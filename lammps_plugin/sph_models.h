@@ -11,16 +11,64 @@
 
 namespace SPHK {
 
-/* Truncated Gaussian W(r) = c exp(-r^2/sigma^2) for r < rc, with c chosen so that
-   the integral of W over the d-dimensional ball of radius rc is 1. */
-inline double kernel_norm(int dim, double sigma, double rc)
-{
-  const double q = rc / sigma;
-  const double eq = std::exp(-q * q);
-  if (dim == 2) return 1.0 / (M_PI * sigma * sigma * (1.0 - eq));
-  const double m = std::erf(q) - 2.0 * q / std::sqrt(M_PI) * eq;
-  return 1.0 / (std::pow(M_PI, 1.5) * sigma * sigma * sigma * m);
-}
+/* Truncated Gaussian kernel, in u = r^2/sigma^2, Q = (rc/sigma)^2:
+     gaussian: W = c exp(-u)                                    for r < rc
+     tapered:  W = c [exp(-u) - e^-Q (1 - (u-Q) + (u-Q)^2/2)]   for r < rc
+   (the tapered form subtracts the second-order Taylor polynomial of exp(-u) at Q,
+   so W, W' and W'' vanish at rc: F_h is C^2 when pairs cross the cutoff).
+   c normalizes the integral of W over the d-dimensional ball of radius rc to 1.
+   Used per pair: g1 = -W'(r)/r and g2 = (W'' - W'/r)/r^2, with which
+   grad W(r) = -g1 r and grad grad W(r) = g2 r r^T - g1 I. */
+struct Kernel {
+  int taper = 0;
+  double c = 0.0, inv_s2 = 0.0, Q = 0.0, eQ = 0.0;
+
+  void init(int dim, double sigma, double rc, int tapered)
+  {
+    taper = tapered;
+    inv_s2 = 1.0 / (sigma * sigma);
+    Q = rc * rc * inv_s2;
+    eQ = std::exp(-Q);
+    const double q = std::sqrt(Q);
+    double integral;    // of the kernel shape (c = 1) over the ball, in units of sigma^d
+    if (dim == 2) {
+      integral = M_PI * (1.0 - eQ);
+      if (taper) integral -= M_PI * eQ * (Q + 0.5 * Q * Q + Q * Q * Q / 6.0);
+    } else {
+      const double g32 = 0.5 * std::sqrt(M_PI) * std::erf(q) - q * eQ;    // gamma(3/2, Q)
+      double poly = 0.0;
+      if (taper)
+        poly = (1.0 + Q + 0.5 * Q * Q) * (2.0 / 3.0) * Q * q - (1.0 + Q) * 0.4 * Q * Q * q +
+            (1.0 / 7.0) * Q * Q * Q * q;
+      integral = 2.0 * M_PI * (g32 - eQ * poly);
+    }
+    c = 1.0 / (integral * std::pow(sigma, dim));
+  }
+
+  inline double w(double rsq) const
+  {
+    const double u = rsq * inv_s2;
+    const double e = std::exp(-u);
+    if (!taper) return c * e;
+    const double d = u - Q;
+    return c * (e - eQ * (1.0 - d + 0.5 * d * d));
+  }
+
+  // g1 = -W'/r, g2 = (W'' - W'/r)/r^2 from W(r) and r^2 (no exp)
+  inline void derivs(double rsq, double wv, double &g1, double &g2) const
+  {
+    const double two_s2 = 2.0 * inv_s2;
+    if (!taper) {
+      g1 = two_s2 * wv;
+      g2 = two_s2 * two_s2 * wv;
+      return;
+    }
+    const double d = rsq * inv_s2 - Q;
+    const double ce = wv + c * eQ * (1.0 - d + 0.5 * d * d);    // c exp(-u)
+    g1 = two_s2 * (ce - c * eQ * (1.0 - d));
+    g2 = two_s2 * two_s2 * (ce - c * eQ);
+  }
+};
 
 /* Bulk free-energy density f(rho) (energy / volume) and its derivative.
    model 0: double well  f = A (rho - rv)^2 (rho - rl)^2

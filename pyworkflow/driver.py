@@ -54,7 +54,7 @@ def setup(scene: Scene) -> Setup:
     """Build positions, the Voronoi operators and the LAMMPS engine (once per scene)."""
     pa = scene.particles
     x = lattice_positions(scene.box, pa.spacing, pa.lattice)
-    g = Geometry(x, scene.box, Kernel(scene.dimension, pa.sigma, pa.rc), pa.spacing, pa.quadrature)
+    g = Geometry(x, scene.box, Kernel.from_scene(scene), pa.spacing, pa.quadrature)
     eng = FixedEngine(scene.box, x, pair_settings(scene))
     return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene)), x)
 

@@ -65,7 +65,7 @@ def geometry(scene) -> Geometry:
     """Voronoi geometry of the scene's fixed lattice (the endpoint particles)."""
     pa = scene.particles
     x = lattice_positions(scene.box, pa.spacing, pa.lattice)
-    return Geometry(x, scene.box, Kernel(scene.dimension, pa.sigma, pa.rc), pa.spacing,
+    return Geometry(x, scene.box, Kernel.from_scene(scene), pa.spacing,
                     pa.quadrature)
 
 

@@ -47,6 +47,7 @@ def pair_settings(scene, friction=True, noise=False, split=True, extra=""):
         kT=fl.kT if noise else 0.0,
         seed=scene.dynamics.seed,
         split=split,
+        kernel=pa.kernel,
         extra=extra,
     )
 

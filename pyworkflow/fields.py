@@ -60,11 +60,6 @@ class Fields:
         return self.momentum / self.rho[:, None]
 
 
-def kernel(scene) -> Kernel:
-    pa = scene.particles
-    return Kernel(scene.dimension, pa.sigma, pa.rc)
-
-
 def grid(box, h) -> tuple[np.ndarray, tuple]:
     """Cell centres of a regular grid of step about ``h`` filling ``box``:
     (points (Nq, d) in 'ij' order, shape)."""
@@ -111,7 +106,7 @@ def average_fields(universe, masses=None, points=None, box=None, kern: Kernel | 
     box = np.asarray(box, dtype=float)
     d = len(box)
     if kern is None:
-        kern = kernel(scene)
+        kern = Kernel.from_scene(scene)
     if points is None:
         pa = scene.particles
         points, _ = grid(box, pa.spacing / pa.quadrature)

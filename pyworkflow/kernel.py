@@ -1,7 +1,10 @@
 """The truncated Gaussian SPH kernel of the pair style, in numpy.
 
-W(r) = c exp(-r^2/sigma^2) for r < rc, with c normalizing its integral over the
-d-dimensional ball of radius rc to 1 (same as lammps_plugin/sph_models.h).
+With u = r^2/sigma^2 and Q = rc^2/sigma^2, for r < rc:
+  gaussian: W = c exp(-u);
+  tapered:  W = c [exp(-u) - e^-Q (1 - (u - Q) + (u - Q)^2 / 2)]  (W, W', W'' vanish at rc);
+c normalizes the integral of W over the d-dimensional ball of radius rc to 1 (same
+as lammps_plugin/sph_models.h).
 """
 
 from __future__ import annotations
@@ -13,17 +16,26 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 
-def norm(dim: int, sigma: float, rc: float) -> float:
+def norm(dim: int, sigma: float, rc: float, taper: bool = False) -> float:
     """Kernel constant c (1/length^d)."""
-    q = rc / sigma
-    eq = math.exp(-q * q)
+    Q = (rc / sigma) ** 2
+    q = math.sqrt(Q)
+    eQ = math.exp(-Q)
     if dim == 2:
-        return 1.0 / (math.pi * sigma**2 * (1.0 - eq))
-    return 1.0 / (math.pi**1.5 * sigma**3 * (math.erf(q) - 2 * q / math.sqrt(math.pi) * eq))
+        integral = math.pi * (1.0 - eQ)
+        if taper:
+            integral -= math.pi * eQ * (Q + Q * Q / 2 + Q**3 / 6)
+    else:
+        g32 = 0.5 * math.sqrt(math.pi) * math.erf(q) - q * eQ  # lower gamma(3/2, Q)
+        poly = 0.0
+        if taper:
+            poly = (1 + Q + Q * Q / 2) * (2 / 3) * Q * q - (1 + Q) * 0.4 * Q * Q * q + Q**3 * q / 7
+        integral = 2 * math.pi * (g32 - eQ * poly)
+    return 1.0 / (integral * sigma**dim)
 
 
 def pairs(points, centres, box, rc):
-    """All (point p, centre k) with periodic distance < rc.
+    """All (point p, centre k) with periodic distance < rc (strictly).
 
     Returns (p, k, dx) with dx = minimum-image points[p] - centres[k], shape (n, d).
     """
@@ -34,26 +46,44 @@ def pairs(points, centres, box, rc):
     p, k = rec["i"].astype(np.int64), rec["j"].astype(np.int64)
     dx = points[p] - centres[k]
     dx -= box * np.round(dx / box)
+    inside = np.einsum("ij,ij->i", dx, dx) < rc * rc  # strictly inside, as in the pair style
+    p, k, dx = p[inside], k[inside], dx[inside]
     return p, k, dx
 
 
 class Kernel:
     """Kernel of width ``sigma`` and cutoff ``rc`` in ``dim`` dimensions."""
 
-    def __init__(self, dim: int, sigma: float, rc: float):
-        self.dim, self.sigma, self.rc = dim, sigma, rc
-        self.c = norm(dim, sigma, rc)
+    def __init__(self, dim: int, sigma: float, rc: float, taper: bool = False):
+        self.dim, self.sigma, self.rc, self.taper = dim, sigma, rc, bool(taper)
+        self.c = norm(dim, sigma, rc, taper)
+        self.Q = (rc / sigma) ** 2
+        self.eQ = math.exp(-self.Q)
+
+    @classmethod
+    def from_scene(cls, scene):
+        """The kernel of a scene's [particles] table."""
+        pa = scene.particles
+        return cls(scene.dimension, pa.sigma, pa.rc, pa.kernel == "tapered")
+
+    def _w_and_dwdu(self, r2):
+        u = r2 / self.sigma**2
+        e = np.exp(-u)
+        if not self.taper:
+            return self.c * e, -self.c * e
+        d = u - self.Q
+        return self.c * (e - self.eQ * (1 - d + d * d / 2)), -self.c * (e - self.eQ * (1 - d))
 
     def w(self, r2):
-        return np.where(r2 < self.rc**2, self.c * np.exp(-r2 / self.sigma**2), 0.0)
+        return np.where(r2 < self.rc**2, self._w_and_dwdu(np.asarray(r2, dtype=float))[0], 0.0)
 
     def matrices(self, points, centres, box):
         """Sparse W(x_p - r_k) (npoints x ncentres) and its gradient (list of d)."""
         p, k, dx = pairs(points, centres, box, self.rc)
         r2 = np.einsum("ij,ij->i", dx, dx)
-        w = self.c * np.exp(-r2 / self.sigma**2)
+        w, dwdu = self._w_and_dwdu(r2)
+        g = 2.0 / self.sigma**2 * dwdu  # grad W = (dW/du)(2/sigma^2) r
         shape = (len(points), len(centres))
         W = sp.csr_matrix((w, (p, k)), shape=shape)
-        G = [sp.csr_matrix((-2.0 / self.sigma**2 * w * dx[:, a], (p, k)), shape=shape)
-             for a in range(self.dim)]
+        G = [sp.csr_matrix((g * dx[:, a], (p, k)), shape=shape) for a in range(self.dim)]
         return W, G

@@ -43,6 +43,7 @@ class PairSettings:
     kT: float = 0.0
     seed: int = 12345
     split: bool = False
+    kernel: str = "gaussian"  # or "tapered" (C^2 at the cutoff)
     extra: str = ""
 
     def command(self) -> str:
@@ -57,6 +58,8 @@ class PairSettings:
             parts.append(f"etarho {float(self.etarho[0])!r} {float(self.etarho[1])!r}")
         if self.kT > 0:
             parts.append(f"temp {float(self.kT)!r} seed {int(self.seed)}")
+        if self.kernel != "gaussian":
+            parts.append(f"kernel {self.kernel}")
         if self.split:
             parts.append("split yes")
         if self.extra:

@@ -106,7 +106,7 @@ def build_plane(sc: S.Scene, positions) -> Plane:
     """The picture plane of a scene: the Geometry's quadrature grid in 2D (built once),
     the mid-plane z = Lz/2 of the same step in 3D (the full 3D geometry is not needed)."""
     pa = sc.particles
-    kern = Kernel(sc.dimension, pa.sigma, pa.rc)
+    kern = Kernel.from_scene(sc)
     box = np.asarray(sc.box, dtype=float)
     if sc.dimension == 2:
         g = Geometry(positions, box, kern, pa.spacing, pa.quadrature)

@@ -70,6 +70,7 @@ class Particles:
     sigma: float
     cutoff: float | None = None  # default 3 sigma
     lattice: str = "square"  # "square" (square / simple cubic) or "hex" (hexagonal / fcc)
+    kernel: str = "gaussian"  # "gaussian" (cut at rc) or "tapered" (C^2 at rc)
     quadrature: int = 2  # quadrature points per spacing and axis for the Voronoi cells
     skin: float = 0.3
 
@@ -211,6 +212,8 @@ def validate(s: Scene) -> Scene:
             raise SceneError(f"'particles.cutoff' = {p.cutoff} must be larger than sigma = {p.sigma}")
     if p.lattice not in ("square", "hex"):
         raise SceneError(f"'particles.lattice' must be \"square\" or \"hex\", got {p.lattice!r}")
+    if p.kernel not in ("gaussian", "tapered"):
+        raise SceneError(f"'particles.kernel' must be \"gaussian\" or \"tapered\", got {p.kernel!r}")
     _num(p.quadrature, "particles.quadrature", positive=True, integer=True)
     _num(p.skin, "particles.skin", positive=True)
     for i, L in enumerate(s.box):

@@ -110,7 +110,7 @@ def test_momentum_conserved_with_friction_and_noise(dim, newton):
 # --------------------------------------------------------------------------------------
 
 
-def droplet_nve(dt, T, cutoff=None, dim=2, L=16.0, R=3.0, w=1.0, delta=1.5):
+def droplet_nve(dt, T, cutoff=None, dim=2, L=16.0, R=3.0, w=1.0, delta=1.5, kernel="gaussian"):
     """Run a tanh droplet under NVE (no friction, no noise) for time T at step dt.
 
     Masses m_i = rho(r_i) * spacing^d with rho(r) = 2 - tanh((r - R)/w)
@@ -124,7 +124,7 @@ def droplet_nve(dt, T, cutoff=None, dim=2, L=16.0, R=3.0, w=1.0, delta=1.5):
     r = np.linalg.norm(x0 - np.array(box) / 2, axis=1)
     m = (2.0 - np.tanh((r - R) / w)) * SPACING**dim
     rc = 3.0 * SIGMA if cutoff is None else cutoff
-    pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, cutoff=cutoff)
+    pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, cutoff=cutoff, kernel=kernel)
     # candidate pairs: all within rc + delta at t = 0; valid while 2 max|dx| < delta
     cand = cKDTree(x0, boxsize=L).query_pairs(rc + delta, output_type="ndarray")
 
@@ -321,3 +321,18 @@ def test_equipartition_kinetic_temperature():
         assert rho_i.max() < 1.42 and rho_i.min() > 0.8, "vapor no longer near-uniform"
         assert 0.0 < se < 0.01 * kT
         assert abs(mean - kT) < 4.0 * se + allowance, (dt, mean, se)
+
+
+@pytest.mark.parametrize("factor", [3.0, 2.0], ids=["cutoff-3sigma", "cutoff-2sigma"])
+def test_nve_energy_is_second_order_with_the_tapered_kernel(factor):
+    """With ``kernel tapered`` (W, W', W'' vanish at the cutoff) crossings no longer
+    jump F_h, and the energy error over the whole run is O(dt^2): the ratio of the
+    full-T drift between dt and dt/2 must lie in [3, 5.5] (measured 4.000), and it is
+    far below the cut Gaussian's (measured 3.5e-5 / 3.6e-5 of K_max at 3 / 2 sigma,
+    against 1.3 % / 28 %): assert below 1e-3 of K_max."""
+    T = 2.0
+    runs = [droplet_nve(dt, T, cutoff=factor * SIGMA, kernel="tapered") for dt in (0.01, 0.005)]
+    full = [np.abs(r["E"] - r["E"][0]).max() for r in runs]
+    assert runs[0]["ncross"].sum() > 50  # pairs do cross the cutoff
+    assert 3.0 < full[0] / full[1] < 5.5, full
+    assert full[0] < 1e-3 * runs[0]["K"].max()

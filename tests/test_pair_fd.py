@@ -38,29 +38,31 @@ def fd_forces(sys, x, atoms):
 
 
 @pytest.mark.parametrize(
-    "dim,cut,fe",
+    "dim,cut,fe,kernel",
     [
-        (2, 3.0, ("doublewell", 0.5, 1.0, 3.0)),
-        (2, 2.0, ("doublewell", 0.5, 1.0, 3.0)),
-        (3, 3.0, ("doublewell", 0.5, 1.0, 3.0)),
-        (3, 2.0, ("doublewell", 0.5, 1.0, 3.0)),
-        (2, 3.0, ("vdw", 1.0, 3.0, 0.2)),
+        (2, 3.0, ("doublewell", 0.5, 1.0, 3.0), "gaussian"),
+        (2, 2.0, ("doublewell", 0.5, 1.0, 3.0), "gaussian"),
+        (3, 3.0, ("doublewell", 0.5, 1.0, 3.0), "gaussian"),
+        (3, 2.0, ("doublewell", 0.5, 1.0, 3.0), "gaussian"),
+        (2, 3.0, ("vdw", 1.0, 3.0, 0.2), "gaussian"),
+        (2, 2.0, ("doublewell", 0.5, 1.0, 3.0), "tapered"),
+        (3, 2.0, ("doublewell", 0.5, 1.0, 3.0), "tapered"),
     ],
 )
-def test_force_is_minus_gradient_of_energy(make_system, dim, cut, fe):
+def test_force_is_minus_gradient_of_energy(make_system, dim, cut, fe, kernel):
     n = 10 if dim == 2 else 6
     box, x, m = random_config(dim, n_per_side=n, seed=dim)
     if fe[0] == "vdw":
         m = m * 0.7  # keep b*rho < 1
     sigma = 0.6
-    sys = make_system(box, x, m, sigma=sigma, cutoff=cut * sigma, fe=fe)
+    sys = make_system(box, x, m, sigma=sigma, cutoff=cut * sigma, fe=fe, kernel=kernel)
     sys.evaluate()
     f = sys.forces()
     rng = np.random.default_rng(7)
     atoms = rng.choice(len(x), size=12, replace=False)
     f_fd = fd_forces(sys, x, atoms)
     err = np.abs(f[atoms] - f_fd).max() / np.abs(f).max()
-    assert err < TOL, f"relative force error {err:.2e} (dim {dim}, cutoff {cut} sigma, {fe[0]})"
+    assert err < TOL, f"relative force error {err:.2e} (dim {dim}, cutoff {cut} sigma, {fe[0]}, {kernel})"
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -173,3 +175,23 @@ def test_custom_arrays_grow_with_the_atom_arrays(make_system):
     assert np.allclose(rho, 2.0, rtol=1e-3)
     fc, ff, mu = sys.split_forces()
     assert np.abs(fc).max() < 1e-8 and np.all(np.isfinite(mu))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("kernel", ["gaussian", "tapered"])
+def test_kernel_normalization_matches_numpy(make_system, dim, kernel):
+    """A uniform lattice of masses m = rho0 * spacing^d has SPH density rho0 up to the
+    lattice-sum error of a kernel 2 spacings wide (1e-5 here), for both kernels: the
+    C++ normalization constant equals the numpy one (pyworkflow.kernel.norm)."""
+    from pyworkflow.kernel import Kernel
+
+    h = 0.25
+    box = (4.0,) * dim if dim == 2 else (3.0,) * dim
+    x = square_lattice(box, h)
+    sys = make_system(box, x, np.full(len(x), 1.7 * h**dim), sigma=2 * h, cutoff=4 * h * 1.5, kernel=kernel)
+    sys.evaluate()
+    assert np.allclose(sys.density(), 1.7, rtol=2e-4)
+    # and the numpy kernel summed over the same lattice gives the same density
+    k = Kernel(dim, 2 * h, 6 * h, kernel == "tapered")
+    W, _ = k.matrices(x[:1], x, box)
+    assert W.sum() * 1.7 * h**dim == pytest.approx(sys.density()[0], rel=1e-12)
