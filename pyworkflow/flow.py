@@ -36,33 +36,30 @@ class Flow:
     def forces(self, M, P) -> ImageForces:
         return self.engine.evaluate_images(M, P)
 
-    def evaluate(self, M, P):
-        """Forces of K images and the parts of their rates that are odd and even in the
-        sign s of the flow: b(s) = (s dm_odd, s dP_odd + dP_even).  Returns
-        (ImageForces, dm_odd (K, N), dP_odd (K, N, d), dP_even (K, N, d))."""
-        fr = self.engine.evaluate_images(M, P)
-        Mt, Pt = M.T, P.transpose(1, 2, 0)
+    def rate_parts(self, M, P, fr: ImageForces):
+        """The parts of the remapped rates that are odd and even in the sign s of the
+        flow: b(s) = (s dm_odd, s dP_odd + dP_even), with dm_odd, dP_odd the rates of
+        (r_dot, P_dot) = (v, F^C) and dP_even = B (-R v).  Shapes (K, N), (K, N, d)."""
+        Mt, Pt = M.T, P.transpose(1, 2, 0)  # geometry works on images as columns
         dm_odd, dP_odd = self.g.field_rate(Mt, Pt, Pt / Mt[:, None, :], fr.fc.transpose(1, 2, 0))
         dP_even = np.stack([self.g.B @ fr.ff[:, :, a].T for a in range(self.g.dim)], axis=1)
-        return (fr, np.ascontiguousarray(dm_odd.T), np.ascontiguousarray(dP_odd.transpose(2, 0, 1)),
+        return (np.ascontiguousarray(dm_odd.T), np.ascontiguousarray(dP_odd.transpose(2, 0, 1)),
                 np.ascontiguousarray(dP_even.transpose(2, 0, 1)))
+
+    def evaluate(self, M, P):
+        """Forces of K images and their rate parts: (ImageForces, dm_odd, dP_odd, dP_even)."""
+        fr = self.engine.evaluate_images(M, P)
+        return (fr,) + self.rate_parts(M, P, fr)
 
     @staticmethod
     def combine(dm_odd, dP_odd, dP_even, sign):
+        """Rates (bm (K, N), bP (K, N, d)) for per-image signs (K,)."""
         s = np.asarray(sign, dtype=float)
         return s[:, None] * dm_odd, s[:, None, None] * dP_odd + dP_even
 
-    # -- rates ---------------------------------------------------------------
     def rates(self, M, P, fr: ImageForces, sign):
         """Field rates (bm (K, N), bP (K, N, d)) of the flow with per-image ``sign``."""
-        s = np.asarray(sign, dtype=float)[:, None, None]
-        V = P / M[..., None]
-        rdot = s * V
-        pdot = s * fr.fc + fr.ff
-        # geometry works on images as columns: (N, K) and (N, d, K)
-        dm, dP = self.g.field_rate(M.T, P.transpose(1, 2, 0), rdot.transpose(1, 2, 0),
-                                   pdot.transpose(1, 2, 0))
-        return np.ascontiguousarray(dm.T), np.ascontiguousarray(dP.transpose(2, 0, 1))
+        return self.combine(*self.rate_parts(M, P, fr), sign)
 
     # -- metric --------------------------------------------------------------
     def inner(self, am, aP, bm, bP):

@@ -1,0 +1,506 @@
+"""Validation of the fluctuating SPH fluid (``pair_style sph/korteweg``, moving particles).
+
+Two checks of the discrete model against its own theory (real LAMMPS, no mocks):
+
+1. **Static structure factor of the uniform vapor** (double well A = 0.5, rho_v = 1,
+   rho_l = 3, kappa = 1, sigma = 0.6, cutoff 3 sigma, square-lattice start at spacing
+   0.5, equal masses m = rho spacing^2, rho = 1.2, pair friction + noise at kT).
+   S(k) = <|n_k|^2>/N of the particle positions, n_k = sum_j exp(-i k.r_j).
+
+   Derivation (Gaussian / random-phase approximation of exp(-F_h/kT); the positions
+   fluctuate, the masses are fixed and equal).  Write F_h = sum_i m phi(rho_I(r_i),
+   grad rho_I(r_i)) = int rho_d(x) phi(rho_I, grad rho_I) dx with the point mass density
+   rho_d = m sum_j delta(x - r_j), rho_I = W * rho_d and phi(rho, g) = f/rho + kappa
+   g^2/(2 rho).  To second order in delta rho_d around rho (psi = f/rho, psi' = p/rho^2,
+   rho psi'' = f'' - 2p/rho^2; W_hat(k) the Fourier transform of the truncated kernel):
+
+       F_2 = (1/2V) sum_k m^2 |delta n_k|^2 Phi(k),
+       Phi(k) = (f''(rho) + kappa k^2) W_hat^2 + (2 p(rho)/rho^2) W_hat (1 - W_hat).
+
+   The second term is the pair part of F_h (sum_i m psi'(rho) rho_i = a Gaussian pair
+   repulsion of the particles when p > 0): the particles see it, the field rho_I does not.
+   With the ideal-gas entropy of the N particles (the "1"), the RPA gives
+
+       S_RPA(k) = 1 / (1 + rho m Phi(k) / kT),
+
+   and the SPH field rho_I,k = m W_hat n_k has <|delta rho_I,k|^2>/V = rho m W_hat^2 S(k).
+   For k sigma << 1: Phi = f'' + k^2 [kappa + M2 p/rho^2 - f'' M2] + ..., with M2 = int W x^2
+   (= sigma^2/2 untruncated); i.e. the SPH field has the Ornstein-Zernike form
+   kT/(f'' + kappa_eff k^2) with kappa_eff = kappa + M2 p/rho^2 (plus kT/(rho m) from the
+   ideal gas, 1.5 % of f'' here).  The "continuum" prediction
+   S_c = kT/(rho m (f'' + kappa k^2)) (no kernel, no ideal gas) is the k -> 0 limit only.
+
+2. **Laplace law in 2D** with the deterministic particle dynamics (friction, no noise).
+   The double well of item 1 cannot be used for an equilibrium interface with moving
+   particles: its thermal pressure is p < 0 on the liquid side of the interface (p(2.5) =
+   -2.2) and p = 0 in both coexisting phases, and the SPH particles there are tensile-
+   unstable (the Phi(k) above turns negative at large k when p < 0): relaxing a flat
+   slab at kappa = 1, sigma = 0.6, spacing 0.5, rows of liquid-side particles merge
+   (nearest-neighbour distance -> 0) within t ~ 5 and F_h falls from 21.37 (continuum
+   2 L gamma = 21.33) to 13.80; droplets collapse the same way (``analysis/study_laplace.py
+   --doublewell`` prints the record).  So the Laplace check uses the van der Waals model at
+   T/Tc = 0.9 (kT 1, a 0.75, b 0.2: rho_v = 0.7096, rho_l = 2.7621, p_coex = 0.449, and
+   p(rho) >= 0.29 everywhere), kappa = 0.079 (interface width ~ 1, like the double well).
+
+   Same long-wavelength theory as in item 1: to leading order in sigma the discrete F_h is
+   the continuum Korteweg functional with kappa_eff(rho) = kappa + M2 p(rho)/rho^2 (M2 =
+   0.1798 here), so the flat-interface tension is gamma_eff = int sqrt(2 kappa_eff omega)
+   drho (omega = f - mu rho + p_coex) = 0.13341, against 0.11206 for the bare kappa.
+   gamma is measured from a relaxed flat slab through the pressure anisotropy
+   gamma = L_y (P_yy - P_xx)/2 (two interfaces; global virial tensor), the droplet's jump
+   from the per-atom virial (``compute stress/atom``) in the centre (r < 1) and in the far
+   vapor, and also from the bulk p(rho) of the SPH densities there; R is the equimolar
+   radius from the mass balance.
+
+Units: LAMMPS ``lj`` (length, mass, time; energy = free energy).  2D pressure is force
+per length, gamma energy per length.  ``analysis/study_structure_factor.py`` and
+``analysis/study_laplace.py`` print the full tables from these helpers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from scipy.optimize import fsolve
+from scipy.spatial import cKDTree
+
+from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+
+SIGMA = 0.6
+SPACING = 0.5
+KAPPA = 1.0
+DOUBLEWELL = ("doublewell", 0.5, 1.0, 3.0)  # A, rho_v, rho_l
+VDW = ("vdw", 1.0, 0.75, 0.2)  # kT_eos, a, b: T/Tc = 0.9, rho_c = 5/3
+KAPPA_VDW = 0.079
+VDW_GUESS = (0.71, 2.76)
+
+
+# --------------------------------------------------------------------------------------
+# free-energy models and kernel (numpy, same formulas as the pair style)
+# --------------------------------------------------------------------------------------
+
+
+class FreeEnergy:
+    """f, f', f'', thermal pressure p = rho f' - f of a ``PairSettings.fe`` tuple."""
+
+    def __init__(self, fe):
+        self.fe = tuple(fe)
+        kind = fe[0]
+        if kind == "doublewell":
+            A, rv, rl = (float(v) for v in fe[1:])
+            self.f = lambda r: A * (r - rv) ** 2 * (r - rl) ** 2
+            self.df = lambda r: 2 * A * (r - rv) * (r - rl) * (2 * r - rv - rl)
+            self.d2f = lambda r: 2 * A * ((2 * r - rv - rl) ** 2 + 2 * (r - rv) * (r - rl))
+        elif kind == "vdw":
+            kT, a, b = (float(v) for v in fe[1:])
+            self.f = lambda r: kT * r * np.log(r / (1 - b * r)) - a * r * r
+            self.df = lambda r: kT * (np.log(r / (1 - b * r)) + 1 / (1 - b * r)) - 2 * a * r
+            self.d2f = lambda r: kT / (r * (1 - b * r) ** 2) - 2 * a
+        else:
+            raise ValueError(kind)
+
+    def p(self, r):
+        return r * self.df(r) - self.f(r)
+
+    def coexistence(self, guess):
+        """(rho_v, rho_l, mu, p) of the flat-interface coexistence (equal mu and p)."""
+        rv, rl = fsolve(lambda v: [self.df(v[0]) - self.df(v[1]), self.p(v[0]) - self.p(v[1])],
+                        guess, xtol=1e-13)
+        return float(rv), float(rl), float(self.df(rv)), float(self.p(rv))
+
+
+def _gauss_legendre(a, b, n=400):
+    t, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (b - a) * t + 0.5 * (b + a), 0.5 * (b - a) * w
+
+
+def kernel_norm2d(sigma, rc):
+    return 1.0 / (math.pi * sigma**2 * (1.0 - math.exp(-((rc / sigma) ** 2))))
+
+
+def kernel_hat(k, sigma=SIGMA, rc=None):
+    """2D Fourier transform of the truncated, normalized Gaussian (W_hat(0) = 1)."""
+    from scipy.special import j0
+
+    rc = 3 * sigma if rc is None else rc
+    r, w = _gauss_legendre(0.0, rc)
+    c = kernel_norm2d(sigma, rc)
+    k = np.atleast_1d(np.asarray(k, dtype=float))
+    vals = (c * np.exp(-(r**2) / sigma**2) * 2 * np.pi * r * w)[None, :] * j0(k[:, None] * r[None, :])
+    return vals.sum(axis=1)
+
+
+def kernel_m2(sigma=SIGMA, rc=None):
+    """M2 = int W x_1^2 d^2x of the truncated kernel (sigma^2/2 untruncated)."""
+    rc = 3 * sigma if rc is None else rc
+    r, w = _gauss_legendre(0.0, rc)
+    return float((kernel_norm2d(sigma, rc) * math.pi * r**3 * np.exp(-(r**2) / sigma**2) * w).sum())
+
+
+# --------------------------------------------------------------------------------------
+# 1. structure factor
+# --------------------------------------------------------------------------------------
+
+
+def structure_factor_rpa(k, rho, m, kT, fe=DOUBLEWELL, kappa=KAPPA, sigma=SIGMA, rc=None):
+    """S_RPA(k) = 1/(1 + rho m Phi(k)/kT) of the discrete model (module docstring)."""
+    F = FreeEnergy(fe)
+    W = kernel_hat(k, sigma, rc)
+    k = np.asarray(k, dtype=float)
+    phi = (F.d2f(rho) + kappa * k**2) * W**2 + 2 * F.p(rho) / rho**2 * W * (1 - W)
+    return 1.0 / (1.0 + rho * m * phi / kT)
+
+
+def structure_factor_continuum(k, rho, m, kT, fe=DOUBLEWELL, kappa=KAPPA):
+    """kT/(rho m (f'' + kappa k^2)): continuum Gaussian field, no kernel, no ideal gas."""
+    F = FreeEnergy(fe)
+    return kT / (rho * m * (F.d2f(rho) + kappa * np.asarray(k, dtype=float) ** 2))
+
+
+def _add_nve(system):
+    system.lmp.command("fix sphk_nve all nve")
+    system.lmp.command("fix sphk_2d all enforce2d")
+
+
+def sample_structure_factor(L=10.0, rho=1.2, kT=0.01, dt=0.02, t_eq=20.0, t_run=300.0,
+                            every=0.5, eta=1.0, seed=3, kmax=6.5, nblocks=10, fe=DOUBLEWELL,
+                            kappa=KAPPA, sigma=SIGMA):
+    """Noisy NVE run of a uniform 2D vapor; S(k) averaged over shells |n|^2 = const.
+
+    Returns a dict: k, n2, nvec (independent vectors per shell, half plane), S (mean over
+    samples and vectors), se (standard error from ``nblocks`` time blocks), m, N, and the
+    run averages T (kinetic temperature), P (virial + kinetic pressure), rho_mean (mean SPH
+    density <rho_i>), rho_min, rho_max (extremes seen), wall (s).
+    """
+    x = square_lattice((L, L), SPACING)
+    n_atoms = len(x)
+    m = rho * SPACING**2
+    pair = PairSettings(sigma=sigma, kappa=kappa, fe=fe, eta=(eta, eta), kT=kT, seed=seed)
+    nmax = int(math.floor(kmax * L / (2 * np.pi)))
+    nx = np.arange(0, nmax + 1)
+    ny = np.arange(-nmax, nmax + 1)
+    NX, NY = np.meshgrid(nx, ny, indexing="ij")
+    n2 = NX**2 + NY**2
+    keep = ((NX > 0) | (NY > 0)) & (n2 <= nmax * nmax)
+    shells, inv = np.unique(n2[keep], return_inverse=True)
+    nvec = np.bincount(inv)
+    nsamp = int(round(t_run / every))
+    per_block = nsamp // nblocks
+    blocks = np.zeros((nblocks, len(shells)))
+    every_steps = int(round(every / dt))
+    temps, press, rstats = [], [], []
+    t0 = time.time()
+    with ParticleSystem(box=(L, L), positions=x, masses=np.full(n_atoms, m), pair=pair,
+                        timestep=dt) as s:
+        _add_nve(s)
+        s.lmp.command(f"velocity all create {kT!r} {seed} mom yes rot no dist gaussian")
+        s.lmp.command("run 0 post no")
+        s.lmp.command(f"run {int(round(t_eq / dt))} pre no post no")
+        for i in range(per_block * nblocks):
+            s.lmp.command(f"run {every_steps} pre no post no")
+            xx = s.positions_now()
+            ex = np.exp(-2j * np.pi / L * np.outer(xx[:, 0], nx))
+            ey = np.exp(-2j * np.pi / L * np.outer(xx[:, 1], ny))
+            nk2 = np.abs(ex.T @ ey) ** 2 / n_atoms
+            blocks[i // per_block] += np.bincount(inv, weights=nk2[keep]) / nvec
+            if i % 10 == 0:
+                temps.append(s.lmp.get_thermo("temp"))
+                press.append(s.pressure())
+                r = s.density()
+                rstats.append((r.mean(), r.min(), r.max()))
+    blocks /= per_block
+    rstats = np.array(rstats)
+    return dict(
+        k=2 * np.pi * np.sqrt(shells) / L, n2=shells, nvec=nvec, S=blocks.mean(axis=0),
+        se=blocks.std(axis=0, ddof=1) / math.sqrt(nblocks), m=m, N=n_atoms, rho=rho, kT=kT,
+        T=float(np.mean(temps)), P=float(np.mean(press)), rho_mean=float(rstats[:, 0].mean()),
+        rho_min=float(rstats[:, 1].min()), rho_max=float(rstats[:, 2].max()),
+        wall=time.time() - t0,
+    )
+
+
+def test_structure_factor_of_vapor_matches_discrete_gaussian_theory():
+    """S(k) of the noisy uniform vapor against S_RPA (discrete) and S_c (continuum).
+
+    10 x 10 box, 400 atoms, rho = 1.2, kT = 0.01, eta = 1, dt = 0.02, 20 time units of
+    equilibration, 300 sampled every 0.5 (10 blocks of 30 for the standard errors).  kT =
+    0.01 keeps the SPH densities within about [1.05, 1.37], below the spinodal 1.42.
+
+    Measured by ``analysis/study_structure_factor.py`` (20 x 20 box, 1000 time units):
+    S/S_RPA = 1.03-1.08 +- 0.02 for k <= 2 (k sigma <= 1.2) at kT = 0.01 and 1.00-1.04 at
+    kT = 0.005 (the excess is a beyond-Gaussian effect that shrinks with kT); 1.1-1.25 for
+    3 < k < 6 (the RPA misses the particles' short-range correlation hole); dt = 0.01 and
+    0.02 agree within the errors.  The continuum S_c is 0.5 S at k = 2.5 already: the
+    kernel (W_hat^2) and the pair term of F_h matter from k sigma ~ 0.5 on.
+
+    Asserted (this run: see the printed table):
+    * band k <= 2 (shells n^2 <= 10, 22 vectors): the error-weighted mean of S/S_RPA lies
+      in [0.97, 1.15] (measured 1.05 +- 0.02 here; a missing W_hat or pair term moves it by
+      far more: S/S_c is 1.3-2 in this band);
+    * k -> 0 (n^2 = 1, 2): S/S_c within [0.9, 1.25] (both theories agree there);
+    * k in [3, 6]: S_RPA / S in [0.7, 1.0] (RPA below the data, as measured) and
+      S/S_c > 3 (the continuum formula fails by far);
+    * kinetic temperature within 2 % of kT, vapor still uniform (rho_i < 1.42).
+    """
+    kT, rho = 0.01, 1.2
+    res = sample_structure_factor(L=10.0, rho=rho, kT=kT, dt=0.02, t_eq=20.0, t_run=300.0)
+    k, S, se = res["k"], res["S"], res["se"]
+    srpa = structure_factor_rpa(k, rho, res["m"], kT)
+    sc = structure_factor_continuum(k, rho, res["m"], kT)
+    print(f"\nS(k) vapor rho={rho} kT={kT}: T={res['T']:.5f} P={res['P']:.4f} "
+          f"<rho_i>={res['rho_mean']:.4f} range [{res['rho_min']:.3f}, {res['rho_max']:.3f}] "
+          f"wall {res['wall']:.1f} s")
+    print("   k      nvec   S          se        S_RPA     S/S_RPA   S_c       S/S_c")
+    for i in range(len(k)):
+        if k[i] > 6.2:
+            break
+        print(f"  {k[i]:6.3f} {res['nvec'][i]:4d} {S[i]:.5f} {se[i]:.5f}  {srpa[i]:.5f}  "
+              f"{S[i] / srpa[i]:6.3f}   {sc[i]:.5f}  {S[i] / sc[i]:6.2f}")
+    assert abs(res["T"] - kT) < 0.02 * kT, res["T"]
+    assert res["rho_max"] < 1.42, "vapor left the near-uniform state"
+    band = k <= 2.0 + 1e-9
+    ratio = S[band] / srpa[band]
+    wts = 1.0 / (se[band] / srpa[band]) ** 2
+    mean = float((ratio * wts).sum() / wts.sum())
+    err = float(1.0 / math.sqrt(wts.sum()))
+    print(f"band k<=2: weighted <S/S_RPA> = {mean:.4f} +- {err:.4f} over {res['nvec'][band].sum()} vectors")
+    assert 0.97 < mean < 1.15, (mean, err)
+    low = res["n2"] <= 2
+    assert np.all((S[low] / sc[low] > 0.9) & (S[low] / sc[low] < 1.25)), S[low] / sc[low]
+    mid = (k >= 3.0) & (k <= 6.0)
+    assert np.all((srpa[mid] / S[mid] > 0.7) & (srpa[mid] / S[mid] < 1.0)), srpa[mid] / S[mid]
+    assert np.all(S[mid] / sc[mid] > 3.0)
+
+
+# --------------------------------------------------------------------------------------
+# 2. Laplace law
+# --------------------------------------------------------------------------------------
+
+
+def kappa_eff(fe, kappa, sigma=SIGMA, rc=None):
+    """kappa_eff(rho) = kappa + M2 p(rho)/rho^2, the gradient coefficient of F_h (module doc)."""
+    F, m2 = FreeEnergy(fe), kernel_m2(sigma, rc)
+    return lambda r: kappa + m2 * F.p(r) / r**2
+
+
+def gamma_continuum(fe, kappa, guess=VDW_GUESS, effective=False):
+    """Flat-interface tension int sqrt(2 kappa omega) drho (bare or effective kappa)."""
+    F = FreeEnergy(fe)
+    rv, rl, mu, pc = F.coexistence(guess)
+    kap = kappa_eff(fe, kappa) if effective else (lambda r: kappa + 0 * r)
+    r, w = _gauss_legendre(rv, rl, 2000)
+    om = np.maximum(F.f(r) - mu * r + pc, 0.0)
+    return float((np.sqrt(2 * kap(r) * om) * w).sum())
+
+
+def ch_equilibrium(box, n, rho0, fe, kappa, dt=1.0, tol=1e-10, maxit=40000):
+    """Equilibrium density on a periodic grid (n points per axis, 1D or 2D) of the
+    continuum functional int f + kappa(rho)|grad rho|^2/2, at the mass of rho0.
+
+    Conserved gradient flow rho_t = lap mu, mu = f' - kappa lap rho - kappa'|grad rho|^2/2,
+    semi-implicit (stabilized) in Fourier space.  ``kappa`` is a number or a function of
+    rho.  Returns (rho, mu, iterations).
+    """
+    F = FreeEnergy(fe)
+    kfun = kappa if callable(kappa) else (lambda r: kappa + 0 * r)
+    dim = len(box)
+    ks = [2 * np.pi * np.fft.fftfreq(n, d=L / n) for L in box]
+    K = np.meshgrid(*ks, indexing="ij")
+    k2 = sum(kk**2 for kk in K)
+    rho = rho0.copy()
+    kap0 = float(np.max(kfun(rho)))
+    S = 1.0
+    den = 1.0 + dt * k2 * (S + kap0 * k2)
+
+    def grad(a):
+        ah = np.fft.fftn(a)
+        return [np.real(np.fft.ifftn(1j * kk * ah)) for kk in K]
+
+    def mu_of(r):
+        rh = np.fft.fftn(r)
+        lap = np.real(np.fft.ifftn(-k2 * rh))
+        g2 = sum(g**2 for g in grad(r))
+        h = 1e-6
+        dk = (kfun(r + h) - kfun(r - h)) / (2 * h)
+        return F.df(r) - kfun(r) * lap - 0.5 * dk * g2, lap
+
+    for it in range(maxit):
+        mu, lap = mu_of(rho)
+        nl = mu + kap0 * lap - S * rho
+        new = np.real(np.fft.ifftn((np.fft.fftn(rho) - dt * k2 * np.fft.fftn(nl)) / den))
+        d = np.abs(new - rho).max()
+        rho = new
+        if d < tol * dt:
+            break
+    assert dim in (1, 2)
+    return rho, mu_of(rho)[0], it
+
+
+def continuum_droplet(L, R, fe=VDW, kappa=KAPPA_VDW, guess=VDW_GUESS, effective=True, width=1.0):
+    """Equilibrium continuum droplet (grid h = SPACING/2, so the lattice points
+    (i + 1/2) SPACING are grid points) from a tanh start of radius R at coexistence."""
+    F = FreeEnergy(fe)
+    rv, rl, _, _ = F.coexistence(guess)
+    n = int(round(2 * L / SPACING))
+    xg = np.arange(n) * (L / n)
+    X, Y = np.meshgrid(xg, xg, indexing="ij")
+    r = np.hypot(X - L / 2, Y - L / 2)
+    rho0 = 0.5 * (rv + rl) - 0.5 * (rl - rv) * np.tanh((r - R) / width)
+    kap = kappa_eff(fe, kappa) if effective else kappa
+    rho, mu, it = ch_equilibrium((L, L), n, rho0, fe, kap)
+    core, far = rho[r < 1.0].mean(), rho[r > L / 2 - 1].mean()
+    M = rho.sum() * (L / n) ** 2
+    Re = math.sqrt((M - far * L * L) / (math.pi * (core - far)))
+    return dict(rho=rho, mu=float(mu.mean()), core=core, far=far, M=M, Re=Re,
+                dp=float(F.p(core) - F.p(far)))
+
+
+def continuum_slab(Lx, Ly, fe=VDW, kappa=KAPPA_VDW, guess=VDW_GUESS, effective=True, width=1.0):
+    """1D equilibrium profile (grid h = SPACING/2 along y) of a liquid slab |y - Ly/2| < Ly/4."""
+    F = FreeEnergy(fe)
+    rv, rl, _, _ = F.coexistence(guess)
+    n = int(round(2 * Ly / SPACING))
+    y = np.arange(n) * (Ly / n)
+    H = Ly / 4
+    rho0 = rv + 0.5 * (rl - rv) * (np.tanh((y - Ly / 2 + H) / width) - np.tanh((y - Ly / 2 - H) / width))
+    kap = kappa_eff(fe, kappa) if effective else kappa
+    rho, mu, it = ch_equilibrium((Ly,), n, rho0, fe, kap)
+    return dict(rho=rho, y=y, mu=float(mu.mean()))
+
+
+def lattice_masses_from_grid(box, rho_grid):
+    """m_i = rho(x_i) SPACING^d at the lattice points, read off a grid of step SPACING/2
+    (lattice point (i + 1/2) SPACING is grid index 2i + 1); rescaled to the grid's mass."""
+    x = square_lattice(box, SPACING)
+    idx = np.rint(x / (SPACING / 2)).astype(int)
+    m = rho_grid[tuple(idx[:, a] for a in range(len(box)))] * SPACING ** len(box)
+    h = SPACING / 2
+    return x, m * (rho_grid.sum() * h ** len(box) / m.sum())
+
+
+def relax_particles(box, x, m, fe, kappa, t_relax, dt=0.02, eta=1.0, etarho=None):
+    """Deterministic relaxation (friction, no noise; fix nve + enforce2d) for t_relax.
+
+    Returns positions, SPH densities, per-atom virial stress (N, 6; pressure*area units,
+    ``compute stress/atom NULL virial``), the global pxx, pyy (virial + kinetic, the kinetic
+    part is < 1e-5 here), pe = F_h, ke, the smallest pair distance.
+    """
+    pair = PairSettings(sigma=SIGMA, kappa=kappa, fe=fe, eta=(eta, eta), etarho=etarho)
+    with ParticleSystem(box=box, positions=x, masses=m, pair=pair, timestep=dt) as s:
+        _add_nve(s)
+        s.lmp.command("compute sphk_sa all stress/atom NULL virial")
+        s.lmp.command("compute sphk_sas all reduce sum c_sphk_sa[1] c_sphk_sa[2]")
+        # a thermo_style command resets thermo_modify norm: re-issue it
+        s.lmp.command("thermo_style custom step pe ke pxx pyy c_sphk_sas[1] c_sphk_sas[2]")
+        s.lmp.command("thermo_modify norm no")
+        s.lmp.command("run 0 post no")
+        s.lmp.command(f"run {int(round(t_relax / dt))} pre no post no")
+        s.lmp.command("run 0 post no")
+        xx = s.positions_now()
+        sa = np.ctypeslib.as_array(s.lmp.gather("c_sphk_sa", 1, 6)).reshape(-1, 6).copy()
+        out = dict(x=xx, rho=s.density(), stress=sa, pxx=s.lmp.get_thermo("pxx"),
+                   pyy=s.lmp.get_thermo("pyy"), pe=s.energy(), ke=s.lmp.get_thermo("ke"))
+    xw = np.mod(xx, np.asarray(box))
+    d, _ = cKDTree(xw, boxsize=np.asarray(box)).query(xw, k=2)
+    out["nn_min"] = float(d[:, 1].min())
+    return out
+
+
+def slab_tension(Lx=8.0, Ly=32.0, t_relax=100.0, fe=VDW, kappa=KAPPA_VDW, guess=VDW_GUESS):
+    """gamma = Ly (P_yy - P_xx)/2 of a relaxed liquid slab (masses from the kappa_eff
+    continuum profile); also the bulk p(rho_i) of both phases and P_yy."""
+    F = FreeEnergy(fe)
+    rv, rl, _, _ = F.coexistence(guess)
+    prof = continuum_slab(Lx, Ly, fe, kappa, guess)
+    nxg = int(round(2 * Lx / SPACING))
+    grid = np.tile(prof["rho"], (nxg, 1))
+    x, m = lattice_masses_from_grid((Lx, Ly), grid)
+    out = relax_particles((Lx, Ly), x, m, fe, kappa, t_relax, etarho=(rv, rl))
+    y = np.mod(out["x"][:, 1], Ly)
+    liq = np.abs(y - Ly / 2) < Ly / 8
+    vap = np.abs(y - Ly / 2) > 3 * Ly / 8
+    out.update(gamma=Ly * (out["pyy"] - out["pxx"]) / 2,
+               p_liq=float(F.p(out["rho"][liq].mean())), p_vap=float(F.p(out["rho"][vap].mean())),
+               rho_liq=float(out["rho"][liq].mean()), rho_vap=float(out["rho"][vap].mean()))
+    return out
+
+
+def droplet_jump(L=24.0, R=6.0, t_relax=100.0, fe=VDW, kappa=KAPPA_VDW, guess=VDW_GUESS,
+                 r_core=1.0):
+    """Relaxed particle droplet (masses from the kappa_eff continuum droplet).
+
+    Returns Re (equimolar radius from the mass balance with the centre and far-vapor SPH
+    densities), dp_vir (per-atom virial pressure, centre r < r_core minus far r > L/2 - 1,
+    region area = sum m_i/rho_i), dp_rho (p(rho) of the mean SPH densities there), the
+    continuum droplet of the same start (dict ``cont``) and the relaxation diagnostics.
+    """
+    F = FreeEnergy(fe)
+    rv, rl, _, _ = F.coexistence(guess)
+    cont = continuum_droplet(L, R, fe, kappa, guess)
+    x, m = lattice_masses_from_grid((L, L), cont["rho"])
+    out = relax_particles((L, L), x, m, fe, kappa, t_relax, etarho=(rv, rl))
+    d = out["x"] - L / 2
+    d -= L * np.round(d / L)
+    r = np.linalg.norm(d, axis=1)
+    vol = m / out["rho"]
+    sa = out["stress"]
+    core, far = r < r_core, r > L / 2 - 1
+
+    def pvir(sel):
+        return -(sa[sel, 0] + sa[sel, 1]).sum() / (2 * vol[sel].sum())
+
+    rc_, rf = out["rho"][core].mean(), out["rho"][far].mean()
+    Re = math.sqrt((m.sum() - rf * L * L) / (math.pi * (rc_ - rf)))
+    out.update(Re=Re, rho_core=float(rc_), rho_far=float(rf), dp_vir=pvir(core) - pvir(far),
+               dp_rho=float(F.p(rc_) - F.p(rf)), cont=cont, M=float(m.sum()))
+    return out
+
+
+def test_laplace_law_vdw_droplet_against_slab_tension():
+    """Delta p = gamma/R: one droplet (R = 6, box 24 x 24, 2304 atoms) against gamma from a
+    flat slab (8 x 32, 1024 atoms) of the same discrete model; gamma_eff from theory.
+
+    Both relaxed 100 time units (dt = 0.02, eta = 1; kinetic energy then < 1e-5, and the
+    plateau of Delta p holds from t = 50 to 200; later, slow plastic rearrangements of the
+    particles set in: see ``analysis/study_laplace.py``).
+
+    Measured (``analysis/study_laplace.py``): slab gamma = 0.13334 = gamma_eff (0.13341)
+    within 0.1 % (bare-kappa continuum 0.11206: the discrete model is 19 % stiffer, as
+    kappa_eff predicts); droplet R_e = 5.86: R_e Delta p_vir / gamma_slab = 1.026,
+    R_e Delta p_rho / gamma_slab = 1.04; the kappa_eff continuum droplet of the same mass
+    gives 1.00 (the residual is the discrete droplet's own finite-size correction; it
+    shrinks with R, see the study's table).
+
+    Asserted:
+    * slab: |gamma/gamma_eff - 1| < 1 %  and  gamma/gamma_bare > 1.1;
+    * slab bulk pressures p(rho_liq), p(rho_vap) within 2e-3 of P_yy (mechanical
+      equilibrium across the interfaces; the offset ~1e-3 is the 3-sigma truncation);
+    * droplet: |R_e Delta p_vir / gamma_slab - 1| < 6 %, the same for Delta p_rho, no
+      particle pair closer than 0.2 (no collapse), kinetic energy < 1e-4.
+    """
+    t0 = time.time()
+    slab = slab_tension()
+    g_eff = gamma_continuum(VDW, KAPPA_VDW, effective=True)
+    g_bare = gamma_continuum(VDW, KAPPA_VDW)
+    drop = droplet_jump()
+    lap_vir = drop["Re"] * drop["dp_vir"] / slab["gamma"]
+    lap_rho = drop["Re"] * drop["dp_rho"] / slab["gamma"]
+    print(
+        f"\nslab: gamma = {slab['gamma']:.5f} (gamma_eff {g_eff:.5f}, bare {g_bare:.5f}); "
+        f"P_yy = {slab['pyy']:.5f}, p(rho_l) = {slab['p_liq']:.5f}, p(rho_v) = {slab['p_vap']:.5f}, "
+        f"nn_min {slab['nn_min']:.3f}\n"
+        f"droplet: Re = {drop['Re']:.4f}, dp_vir = {drop['dp_vir']:.5f}, dp_rho = {drop['dp_rho']:.5f}, "
+        f"gamma_slab/Re = {slab['gamma'] / drop['Re']:.5f}; Re dp/gamma: vir {lap_vir:.4f}, "
+        f"rho {lap_rho:.4f}; continuum (kappa_eff) Re dp / gamma_eff = "
+        f"{drop['cont']['Re'] * drop['cont']['dp'] / g_eff:.4f}; ke {drop['ke']:.1e}, "
+        f"nn_min {drop['nn_min']:.3f}; wall {time.time() - t0:.1f} s"
+    )
+    assert abs(slab["gamma"] / g_eff - 1) < 0.01
+    assert slab["gamma"] / g_bare > 1.1
+    assert abs(slab["p_liq"] - slab["pyy"]) < 2e-3 and abs(slab["p_vap"] - slab["pyy"]) < 2e-3
+    assert abs(lap_vir - 1) < 0.06, lap_vir
+    assert abs(lap_rho - 1) < 0.06, lap_rho
+    assert drop["nn_min"] > 0.2 and drop["ke"] < 1e-4
