@@ -87,7 +87,7 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
                 bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
 
         m, P, info = endpoints.relax(su.flow, m0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
-                                     patience=pa.relax_patience, ref=ref, progress=prog)
+                                     patience=endpoints.patience(sc, dt), ref=ref, progress=prog)
         if bar is not None:
             bar.close()
         if ref is None:

@@ -57,6 +57,19 @@ def initial_masses(scene, geometry, kind):
     return m * (fl.rho_mean * geometry.volume.sum() / m.sum())
 
 
+def patience(scene, dt) -> int:
+    """Iterations without a 1 % gain before the relaxation counts as stalled: at least
+    500, and at least 4 sound crossings of the box (sound speed of the vapor,
+    c^2 = rho f''(rho) at rho_mean), since acoustic rebounds make |b| rise for about
+    a crossing time in large boxes."""
+    pa = scene.path
+    if pa.relax_patience != "auto":
+        return int(pa.relax_patience)
+    fl = scene.fluid
+    c = math.sqrt(max(fl.rho_mean * fl.d2f(fl.rho_mean), 1e-12))
+    return max(500, int(math.ceil(4 * max(scene.box) / (c * dt))))
+
+
 def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500, ref=None,
           progress=None):
     """Downhill flow from (m, P) (explicit Euler, step ``dt``) until |b| <= tol * scale,

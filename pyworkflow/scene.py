@@ -98,7 +98,8 @@ class PathSettings:
     relax_dt: float | str = "auto"  # step of the endpoint relaxation (default: dt)
     relax_tol: float = 1e-6  # endpoint residual |b| relative to the initial one
     relax_max_iter: int = 20000
-    relax_patience: int = 500  # stop when |b| has not dropped 1 % in this many iterations
+    relax_patience: int | str = "auto"  # stop when |b| has not dropped 1 % in this many
+    # iterations; "auto": max(500, 4 sound crossings of the box), see endpoints.relax
     checkpoint_every: int = 200
     blowup_factor: float = 1e3  # stop if the residual grows by this factor
 
@@ -244,7 +245,8 @@ def validate(s: Scene) -> Scene:
         _num(pa.relax_dt, "path.relax_dt", positive=True)
     _num(pa.relax_tol, "path.relax_tol", positive=True)
     _num(pa.relax_max_iter, "path.relax_max_iter", positive=True, integer=True)
-    _num(pa.relax_patience, "path.relax_patience", positive=True, integer=True)
+    if pa.relax_patience != "auto":
+        _num(pa.relax_patience, "path.relax_patience", positive=True, integer=True)
     _num(pa.checkpoint_every, "path.checkpoint_every", positive=True, integer=True)
     if s.shear is not None:
         sh = s.shear

@@ -199,6 +199,9 @@ def sample_structure_factor(L=10.0, rho=1.2, kT=0.01, dt=0.02, t_eq=20.0, t_run=
         s.lmp.command(f"velocity all create {kT!r} {seed} mom yes rot no dist gaussian")
         s.lmp.command("run 0 post no")
         s.lmp.command(f"run {int(round(t_eq / dt))} pre no post no")
+        # time averages of T and P over each sampling interval (instantaneous P is noisy)
+        s.lmp.command(f"fix sphk_tpav all ave/time 1 {every_steps} {every_steps} c_thermo_temp c_thermo_press")
+        s.lmp.command("run 0 post no")
         for i in range(per_block * nblocks):
             s.lmp.command(f"run {every_steps} pre no post no")
             xx = s.positions_now()
@@ -206,9 +209,9 @@ def sample_structure_factor(L=10.0, rho=1.2, kT=0.01, dt=0.02, t_eq=20.0, t_run=
             ey = np.exp(-2j * np.pi / L * np.outer(xx[:, 1], ny))
             nk2 = np.abs(ex.T @ ey) ** 2 / n_atoms
             blocks[i // per_block] += np.bincount(inv, weights=nk2[keep]) / nvec
+            temps.append(s.lmp.extract_fix("sphk_tpav", 0, 1, 0))
+            press.append(s.lmp.extract_fix("sphk_tpav", 0, 1, 1))
             if i % 10 == 0:
-                temps.append(s.lmp.get_thermo("temp"))
-                press.append(s.pressure())
                 r = s.density()
                 rstats.append((r.mean(), r.min(), r.max()))
     blocks /= per_block
@@ -459,48 +462,71 @@ def droplet_jump(L=24.0, R=6.0, t_relax=100.0, fe=VDW, kappa=KAPPA_VDW, guess=VD
     return out
 
 
-def test_laplace_law_vdw_droplet_against_slab_tension():
-    """Delta p = gamma/R: one droplet (R = 6, box 24 x 24, 2304 atoms) against gamma from a
-    flat slab (8 x 32, 1024 atoms) of the same discrete model; gamma_eff from theory.
+@pytest.fixture(scope="module")
+def vdw_slab():
+    """The relaxed vdW slab (8 x 32, 1024 atoms, 100 time units) shared by the tests below."""
+    return slab_tension()
 
-    Both relaxed 100 time units (dt = 0.02, eta = 1; kinetic energy then < 1e-5, and the
-    plateau of Delta p holds from t = 50 to 200; later, slow plastic rearrangements of the
-    particles set in: see ``analysis/study_laplace.py``).
 
-    Measured (``analysis/study_laplace.py``): slab gamma = 0.13334 = gamma_eff (0.13341)
-    within 0.1 % (bare-kappa continuum 0.11206: the discrete model is 19 % stiffer, as
-    kappa_eff predicts); droplet R_e = 5.86: R_e Delta p_vir / gamma_slab = 1.026,
-    R_e Delta p_rho / gamma_slab = 1.04; the kappa_eff continuum droplet of the same mass
-    gives 1.00 (the residual is the discrete droplet's own finite-size correction; it
-    shrinks with R, see the study's table).
+def test_slab_tension_matches_kappa_eff_theory(vdw_slab):
+    """gamma of the relaxed flat slab = gamma_eff = int sqrt(2 kappa_eff omega) drho.
 
-    Asserted:
-    * slab: |gamma/gamma_eff - 1| < 1 %  and  gamma/gamma_bare > 1.1;
-    * slab bulk pressures p(rho_liq), p(rho_vap) within 2e-3 of P_yy (mechanical
-      equilibrium across the interfaces; the offset ~1e-3 is the 3-sigma truncation);
-    * droplet: |R_e Delta p_vir / gamma_slab - 1| < 6 %, the same for Delta p_rho, no
-      particle pair closer than 0.2 (no collapse), kinetic energy < 1e-4.
+    Slab 8 x 32 (liquid for |y - 16| < 8), masses from the kappa_eff continuum profile,
+    relaxed 100 time units (dt 0.02, eta 1: kinetic energy 2e-6; t = 200 gives gamma to
+    4e-5).  Measured: gamma = 0.13289 against gamma_eff = 0.13350 (-0.46 %) and the bare-
+    kappa continuum 0.11214 (the discrete model is 18.5 % stiffer, as kappa_eff predicts);
+    a tanh start (other particle masses) relaxes to 0.13334: the relaxed state depends on
+    the mass labels at the 0.3 % level.  P_yy = 0.44869 against p(rho_l) = 0.44962 and
+    p(rho_v) = 0.44975 in the bulk phases (offset ~1e-3 from the 3-sigma kernel truncation).
+
+    Asserted: |gamma/gamma_eff - 1| < 1.5 %; gamma/gamma_bare > 1.1; |p(rho) - P_yy| < 2e-3
+    in both bulk phases; no particle pair closer than 0.4 (no collapse).
     """
-    t0 = time.time()
-    slab = slab_tension()
+    slab = vdw_slab
     g_eff = gamma_continuum(VDW, KAPPA_VDW, effective=True)
     g_bare = gamma_continuum(VDW, KAPPA_VDW)
-    drop = droplet_jump()
+    print(f"\nslab: gamma = {slab['gamma']:.5f} (gamma_eff {g_eff:.5f}, bare {g_bare:.5f}); "
+          f"P_yy = {slab['pyy']:.5f}, p(rho_l) = {slab['p_liq']:.5f}, p(rho_v) = {slab['p_vap']:.5f}, "
+          f"ke {slab['ke']:.1e}, nn_min {slab['nn_min']:.3f}")
+    assert abs(slab["gamma"] / g_eff - 1) < 0.015
+    assert slab["gamma"] / g_bare > 1.1
+    assert abs(slab["p_liq"] - slab["pyy"]) < 2e-3 and abs(slab["p_vap"] - slab["pyy"]) < 2e-3
+    assert slab["nn_min"] > 0.4
+
+
+@pytest.mark.parametrize("R, L", [(6.0, 24.0), (8.0, 28.0)], ids=["R6", "R8"])
+def test_laplace_law_droplet_against_slab_tension(vdw_slab, R, L):
+    """R_e Delta p = gamma_slab for a relaxed droplet of the same discrete model.
+
+    Droplet started at radius R in a box L = 2R + 12 (2304 / 3136 atoms), masses from the
+    kappa_eff continuum droplet, relaxed 100 time units (dt 0.02, eta 1).
+
+    Measured (``analysis/study_laplace.py``; t = 100 / t = 200):
+    R = 6: R_e = 5.837, R_e dp_vir/gamma_slab = 1.008 / see study, R_e dp_rho/gamma_slab = 0.997;
+    R = 8: R_e = 7.876, 1.007 / 1.006;  (R = 10: 1.021 at t = 100, 1.004 at t = 200, then slow
+    plastic rearrangements move it to 1.045 at t = 400).  The kappa_eff continuum droplets of the
+    same start give R_e dp/gamma_eff = 0.992, 1.001; the bare-kappa formula gamma_bare/R_e is
+    16 % below the measured jumps.  R = 4 (R_e = 3.72) has no bulk centre: dp_rho/(gamma/R_e) =
+    0.49 (continuum: 0.49), dp_vir 0.94.
+
+    Asserted: |R_e dp/gamma_slab - 1| < 4 % for both the virial and the p(rho) jump
+    (measured <= 0.8 %; the bound covers the ~2 % drift of the plateau seen at R = 10);
+    the jump exceeds gamma_bare/R_e by > 10 %; no collapse (nearest pair > 0.3),
+    kinetic energy < 1e-4.
+    """
+    t0 = time.time()
+    slab = vdw_slab
+    g_bare = gamma_continuum(VDW, KAPPA_VDW)
+    drop = droplet_jump(L=L, R=R)
     lap_vir = drop["Re"] * drop["dp_vir"] / slab["gamma"]
     lap_rho = drop["Re"] * drop["dp_rho"] / slab["gamma"]
     print(
-        f"\nslab: gamma = {slab['gamma']:.5f} (gamma_eff {g_eff:.5f}, bare {g_bare:.5f}); "
-        f"P_yy = {slab['pyy']:.5f}, p(rho_l) = {slab['p_liq']:.5f}, p(rho_v) = {slab['p_vap']:.5f}, "
-        f"nn_min {slab['nn_min']:.3f}\n"
-        f"droplet: Re = {drop['Re']:.4f}, dp_vir = {drop['dp_vir']:.5f}, dp_rho = {drop['dp_rho']:.5f}, "
-        f"gamma_slab/Re = {slab['gamma'] / drop['Re']:.5f}; Re dp/gamma: vir {lap_vir:.4f}, "
-        f"rho {lap_rho:.4f}; continuum (kappa_eff) Re dp / gamma_eff = "
-        f"{drop['cont']['Re'] * drop['cont']['dp'] / g_eff:.4f}; ke {drop['ke']:.1e}, "
+        f"\nR0 = {R}: Re = {drop['Re']:.4f}, dp_vir = {drop['dp_vir']:.5f}, dp_rho = {drop['dp_rho']:.5f}, "
+        f"gamma_slab/Re = {slab['gamma'] / drop['Re']:.5f}, gamma_bare/Re = {g_bare / drop['Re']:.5f}; "
+        f"Re dp/gamma_slab: vir {lap_vir:.4f}, rho {lap_rho:.4f}; ke {drop['ke']:.1e}, "
         f"nn_min {drop['nn_min']:.3f}; wall {time.time() - t0:.1f} s"
     )
-    assert abs(slab["gamma"] / g_eff - 1) < 0.01
-    assert slab["gamma"] / g_bare > 1.1
-    assert abs(slab["p_liq"] - slab["pyy"]) < 2e-3 and abs(slab["p_vap"] - slab["pyy"]) < 2e-3
-    assert abs(lap_vir - 1) < 0.06, lap_vir
-    assert abs(lap_rho - 1) < 0.06, lap_rho
-    assert drop["nn_min"] > 0.2 and drop["ke"] < 1e-4
+    assert abs(lap_vir - 1) < 0.04, lap_vir
+    assert abs(lap_rho - 1) < 0.04, lap_rho
+    assert drop["Re"] * drop["dp_vir"] / g_bare > 1.1
+    assert drop["nn_min"] > 0.3 and drop["ke"] < 1e-4
