@@ -78,9 +78,11 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
 
     The flow at fixed positions has a floor: the relaxed droplet keeps small spurious
     currents, and masses slowly drift along grid-scale directions that F_h hardly sees
-    (DESIGN.md §3 (v), (vi)).  So the iteration also stops when the residual has not
-    dropped by 1 % over ``patience`` iterations, and it returns the state of smallest
-    residual seen.
+    (DESIGN.md §3 (v), (vi)).  So the iteration also stops at a plateau: when the
+    smallest |b| of the last ``patience`` iterations is not 1 % below the smallest of
+    the ``patience`` iterations before (windows, because |b| is not monotone: sound
+    waves make it dip and rebound).  It returns the final state (H only decreases
+    along the flow).
 
     Returns (m, P, info): info = dict(residual (relative to scale), abs_residual,
     iterations, H (energy), history (|b| per iteration), converged, stop).
@@ -91,9 +93,8 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     M, PP = m[None, :].copy(), P[None]
     scale = None
     hist = []
-    best = (np.inf, M, PP, None, 0)
-    last_gain = 0
     stop = "max_iter"
+    W = max(1, int(patience))
     for it in range(max_iter + 1):
         fr = flow.forces(M, PP)
         bm, bP = flow.rates(M, PP, fr, [1.0])
@@ -106,14 +107,10 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
         if not np.isfinite(r) or r > 1e6 * scale:
             raise FloatingPointError(f"endpoint relaxation diverged at iteration {it} "
                                      f"(|b| = {r:.3e}); lower path.relax_dt = {dt}")
-        if r < best[0]:
-            if r < 0.99 * best[0] or best[3] is None:
-                last_gain = it
-            best = (r, M, PP, fr, it)
         if r <= tol * scale:
             stop = "tolerance"
             break
-        if it - last_gain >= patience:
+        if it >= 2 * W and it % W == 0 and min(hist[-W:]) > 0.99 * min(hist[-2 * W : -W]):
             stop = "plateau"
             break
         if it == max_iter:
@@ -123,7 +120,6 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
         if np.any(M <= 0):
             raise FloatingPointError(f"endpoint relaxation produced a non-positive mass at "
                                      f"iteration {it}; lower path.relax_dt = {dt}")
-    r, M, PP, fr, itb = best
     H = float(fr.free_energy[0] + flow.kinetic(M, PP)[0])
-    return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, best_iteration=itb,
-                             H=H, history=hist, converged=stop == "tolerance", stop=stop)
+    return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, H=H, history=hist,
+                             converged=stop == "tolerance", stop=stop)

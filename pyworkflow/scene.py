@@ -98,8 +98,9 @@ class PathSettings:
     relax_dt: float | str = "auto"  # step of the endpoint relaxation (default: dt)
     relax_tol: float = 1e-6  # endpoint residual |b| relative to the initial one
     relax_max_iter: int = 20000
-    relax_patience: int | str = "auto"  # stop when |b| has not dropped 1 % in this many
-    # iterations; "auto": max(500, 4 sound crossings of the box), see endpoints.relax
+    relax_patience: int | str = "auto"  # plateau window: stop when the smallest |b| of a
+    # window is not 1 % below that of the window before; "auto": max(500, 4 sound
+    # crossings of the box), see endpoints.relax
     checkpoint_every: int = 200
     blowup_factor: float = 1e3  # stop if the residual grows by this factor
 

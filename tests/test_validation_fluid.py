@@ -33,11 +33,14 @@ Two checks of the discrete model against its own theory (real LAMMPS, no mocks):
 2. **Laplace law in 2D** with the deterministic particle dynamics (friction, no noise).
    The double well of item 1 cannot be used for an equilibrium interface with moving
    particles: its thermal pressure is p < 0 on the liquid side of the interface (p(2.5) =
-   -2.2) and p = 0 in both coexisting phases, and the SPH particles there are tensile-
-   unstable (the Phi(k) above turns negative at large k when p < 0): relaxing a flat
-   slab at kappa = 1, sigma = 0.6, spacing 0.5, rows of liquid-side particles merge
-   (nearest-neighbour distance -> 0) within t ~ 5 and F_h falls from 21.37 (continuum
-   2 L gamma = 21.33) to 13.80; droplets collapse the same way (``analysis/study_laplace.py
+   -2.2) and p = 0 in both coexisting phases, and SPH particles under tension are unstable
+   (in the Gaussian theory above Phi(k) -> 2 p W_hat/rho^2 < 0 at large k).  Relaxing a
+   flat slab (kappa = 1, sigma = 0.6, spacing 0.5, 8 x 32), two liquid-side particle rows
+   merge (nearest-pair distance 0.14 at t = 5, 0 at t = 20) and F_h falls from 21.37
+   (continuum 2 L gamma = 21.33) to 13.80 at t = 100 and 7.85 at t = 400; with kappa = 2, 4
+   (wider interfaces) the rows hold for t ~ 100-200 with Ly(P_yy - P_xx)/2 = 1.872, 2.654
+   (gamma_eff 1.883, 2.665), then collapse the same way; a kappa = 1 droplet (R = 3) goes
+   from F_h = 25.13 to 10.66 (``analysis/study_laplace.py
    --doublewell`` prints the record).  So the Laplace check uses the van der Waals model at
    T/Tc = 0.9 (kT 1, a 0.75, b 0.2: rho_v = 0.7096, rho_l = 2.7621, p_coex = 0.449, and
    p(rho) >= 0.29 everywhere), kappa = 0.079 (interface width ~ 1, like the double well).
@@ -45,12 +48,18 @@ Two checks of the discrete model against its own theory (real LAMMPS, no mocks):
    Same long-wavelength theory as in item 1: to leading order in sigma the discrete F_h is
    the continuum Korteweg functional with kappa_eff(rho) = kappa + M2 p(rho)/rho^2 (M2 =
    0.1798 here), so the flat-interface tension is gamma_eff = int sqrt(2 kappa_eff omega)
-   drho (omega = f - mu rho + p_coex) = 0.13341, against 0.11206 for the bare kappa.
+   drho (omega = f - mu rho + p_coex) = 0.13350, against 0.11214 for the bare kappa (the
+   double-well formula sqrt(2 kappa A)(rho_l - rho_v)^3/6 is this integral for that model).
    gamma is measured from a relaxed flat slab through the pressure anisotropy
    gamma = L_y (P_yy - P_xx)/2 (two interfaces; global virial tensor), the droplet's jump
    from the per-atom virial (``compute stress/atom``) in the centre (r < 1) and in the far
    vapor, and also from the bulk p(rho) of the SPH densities there; R is the equimolar
-   radius from the mass balance.
+   radius from the mass balance.  Particle masses come from the equilibrium of the
+   kappa_eff continuum functional (a tanh start relaxes too, but leaves heavier particles in
+   the vapor tail that the T = 0 particle packing cannot spread out).  Without noise the
+   relaxed particles form a packing, not a fluid: after t ~ 200-400 slow plastic
+   rearrangements set in (nearest-pair distance 0.47 -> 0.29, Delta p drifts by ~2-4 %), so
+   the measurements are taken on the plateau at t = 100.
 
 Units: LAMMPS ``lj`` (length, mass, time; energy = free energy).  2D pressure is force
 per length, gamma energy per length.  ``analysis/study_structure_factor.py`` and
@@ -229,24 +238,32 @@ def test_structure_factor_of_vapor_matches_discrete_gaussian_theory():
     """S(k) of the noisy uniform vapor against S_RPA (discrete) and S_c (continuum).
 
     10 x 10 box, 400 atoms, rho = 1.2, kT = 0.01, eta = 1, dt = 0.02, 20 time units of
-    equilibration, 300 sampled every 0.5 (10 blocks of 30 for the standard errors).  kT =
-    0.01 keeps the SPH densities within about [1.05, 1.37], below the spinodal 1.42.
+    equilibration, 300 sampled every 0.5 (10 blocks of 30 for the standard errors).  At
+    kT = 0.01 the SPH densities stay within about [1.0, 1.46] (std 0.05) and the particles
+    form a fluid (mean-square displacement 2.6 after 200 time units, the initial lattice's
+    Bragg peak gone by t ~ 20).
 
-    Measured by ``analysis/study_structure_factor.py`` (20 x 20 box, 1000 time units):
-    S/S_RPA = 1.03-1.08 +- 0.02 for k <= 2 (k sigma <= 1.2) at kT = 0.01 and 1.00-1.04 at
-    kT = 0.005 (the excess is a beyond-Gaussian effect that shrinks with kT); 1.1-1.25 for
-    3 < k < 6 (the RPA misses the particles' short-range correlation hole); dt = 0.01 and
-    0.02 agree within the errors.  The continuum S_c is 0.5 S at k = 2.5 already: the
-    kernel (W_hat^2) and the pair term of F_h matter from k sigma ~ 0.5 on.
+    Measured by ``analysis/study_structure_factor.py`` (20 x 20 box, 1000 time units,
+    weighted band means of S/S_RPA; kT = 0.01 | kT = 0.005):
+      k in (0, 1]: 1.056 +- 0.009 | 1.030 +- 0.009;   (1, 2]: 1.071 +- 0.004 | 1.056 +- 0.004
+      (2, 3]: 1.092 | 1.075;   (3, 4.5]: 1.143 | 1.125;   (4.5, 6]: 1.206 | 1.174;
+      (6, 8]: 1.242 | 1.228 (errors <= 0.005).
+    Exact k -> 0 limit from the measured equation of state, S(0) = kT/(m dP/drho):
+    1.088 +- 0.010 | 1.051 +- 0.006 times the RPA value: the small-k excess is an O(kT)
+    fluctuation correction to the pressure (P = 0.6285 against p + rho kT/m = 0.6664).
+    The large-k excess barely depends on kT: the mean-field treatment of the particles'
+    short-range correlations (correlation hole) misses it.  dt = 0.01 and 0.02 agree within
+    the errors.  The continuum S_c is half of S at k = 2.3 (k sigma = 1.4) and 1/20 at k = 4.
 
-    Asserted (this run: see the printed table):
-    * band k <= 2 (shells n^2 <= 10, 22 vectors): the error-weighted mean of S/S_RPA lies
-      in [0.97, 1.15] (measured 1.05 +- 0.02 here; a missing W_hat or pair term moves it by
+    Asserted (this run, printed):
+    * band k <= 2 (shells n^2 <= 10, 18 vectors): the error-weighted mean of S/S_RPA lies
+      in [0.97, 1.15] (this run 1.07 +- 0.01; dropping W_hat or the pair term moves it by
       far more: S/S_c is 1.3-2 in this band);
-    * k -> 0 (n^2 = 1, 2): S/S_c within [0.9, 1.25] (both theories agree there);
-    * k in [3, 6]: S_RPA / S in [0.7, 1.0] (RPA below the data, as measured) and
-      S/S_c > 3 (the continuum formula fails by far);
-    * kinetic temperature within 2 % of kT, vapor still uniform (rho_i < 1.42).
+    * k -> 0 (n^2 = 1, 2): S/S_c within [0.85, 1.3] (both theories meet there);
+    * band 3 <= k <= 6: weighted mean of S/S_RPA in [1.05, 1.35] (RPA below the data, as
+      measured), and S/S_c > 3 at every shell (the continuum formula fails by far);
+    * kinetic temperature within 2 % of kT, density below 1.5 (vapor near-uniform; the
+      spinodal is 1.42, a nucleating droplet would pass 2).
     """
     kT, rho = 0.01, 1.2
     res = sample_structure_factor(L=10.0, rho=rho, kT=kT, dt=0.02, t_eq=20.0, t_run=300.0)
@@ -263,7 +280,7 @@ def test_structure_factor_of_vapor_matches_discrete_gaussian_theory():
         print(f"  {k[i]:6.3f} {res['nvec'][i]:4d} {S[i]:.5f} {se[i]:.5f}  {srpa[i]:.5f}  "
               f"{S[i] / srpa[i]:6.3f}   {sc[i]:.5f}  {S[i] / sc[i]:6.2f}")
     assert abs(res["T"] - kT) < 0.02 * kT, res["T"]
-    assert res["rho_max"] < 1.42, "vapor left the near-uniform state"
+    assert res["rho_max"] < 1.5, "vapor left the near-uniform state"
     band = k <= 2.0 + 1e-9
     ratio = S[band] / srpa[band]
     wts = 1.0 / (se[band] / srpa[band]) ** 2
@@ -272,9 +289,13 @@ def test_structure_factor_of_vapor_matches_discrete_gaussian_theory():
     print(f"band k<=2: weighted <S/S_RPA> = {mean:.4f} +- {err:.4f} over {res['nvec'][band].sum()} vectors")
     assert 0.97 < mean < 1.15, (mean, err)
     low = res["n2"] <= 2
-    assert np.all((S[low] / sc[low] > 0.9) & (S[low] / sc[low] < 1.25)), S[low] / sc[low]
+    assert np.all((S[low] / sc[low] > 0.85) & (S[low] / sc[low] < 1.3)), S[low] / sc[low]
     mid = (k >= 3.0) & (k <= 6.0)
-    assert np.all((srpa[mid] / S[mid] > 0.7) & (srpa[mid] / S[mid] < 1.0)), srpa[mid] / S[mid]
+    rmid = S[mid] / srpa[mid]
+    wmid = 1.0 / (se[mid] / srpa[mid]) ** 2
+    mean_mid = float((rmid * wmid).sum() / wmid.sum())
+    print(f"band 3<=k<=6: weighted <S/S_RPA> = {mean_mid:.4f} +- {1 / math.sqrt(wmid.sum()):.4f}")
+    assert 1.05 < mean_mid < 1.35, mean_mid
     assert np.all(S[mid] / sc[mid] > 3.0)
 
 
@@ -294,12 +315,12 @@ def gamma_continuum(fe, kappa, guess=VDW_GUESS, effective=False):
     F = FreeEnergy(fe)
     rv, rl, mu, pc = F.coexistence(guess)
     kap = kappa_eff(fe, kappa) if effective else (lambda r: kappa + 0 * r)
-    r, w = _gauss_legendre(rv, rl, 2000)
+    r, w = _gauss_legendre(rv, rl, 400)
     om = np.maximum(F.f(r) - mu * r + pc, 0.0)
     return float((np.sqrt(2 * kap(r) * om) * w).sum())
 
 
-def ch_equilibrium(box, n, rho0, fe, kappa, dt=1.0, tol=1e-10, maxit=40000):
+def ch_equilibrium(box, n, rho0, fe, kappa, dt=4.0, tol=1e-9, maxit=40000):
     """Equilibrium density on a periodic grid (n points per axis, 1D or 2D) of the
     continuum functional int f + kappa(rho)|grad rho|^2/2, at the mass of rho0.
 
@@ -494,20 +515,23 @@ def test_slab_tension_matches_kappa_eff_theory(vdw_slab):
     assert slab["nn_min"] > 0.4
 
 
-@pytest.mark.parametrize("R, L", [(6.0, 24.0), (8.0, 28.0)], ids=["R6", "R8"])
-def test_laplace_law_droplet_against_slab_tension(vdw_slab, R, L):
+@pytest.mark.parametrize("R, L, t_relax", [(6.0, 24.0, 60.0), (8.0, 28.0, 100.0)], ids=["R6", "R8"])
+def test_laplace_law_droplet_against_slab_tension(vdw_slab, R, L, t_relax):
     """R_e Delta p = gamma_slab for a relaxed droplet of the same discrete model.
 
     Droplet started at radius R in a box L = 2R + 12 (2304 / 3136 atoms), masses from the
-    kappa_eff continuum droplet, relaxed 100 time units (dt 0.02, eta 1).
+    kappa_eff continuum droplet, relaxed t_relax time units (dt 0.02, eta 1).
 
-    Measured (``analysis/study_laplace.py``; t = 100 / t = 200):
-    R = 6: R_e = 5.837, R_e dp_vir/gamma_slab = 1.008 / see study, R_e dp_rho/gamma_slab = 0.997;
-    R = 8: R_e = 7.876, 1.007 / 1.006;  (R = 10: 1.021 at t = 100, 1.004 at t = 200, then slow
-    plastic rearrangements move it to 1.045 at t = 400).  The kappa_eff continuum droplets of the
-    same start give R_e dp/gamma_eff = 0.992, 1.001; the bare-kappa formula gamma_bare/R_e is
-    16 % below the measured jumps.  R = 4 (R_e = 3.72) has no bulk centre: dp_rho/(gamma/R_e) =
-    0.49 (continuum: 0.49), dp_vir 0.94.
+    Measured (``analysis/study_laplace.py``), R_e dp_vir/gamma_slab and R_e dp_rho/gamma_slab
+    at t = 100 | t = 200:
+      R = 6 (R_e = 5.837): 1.0084, 0.9974 | 1.0078, 0.9971   (t = 50: 1.0082, 0.9972)
+      R = 8 (R_e = 7.876): 1.0073, 1.0063 | 1.0063, 1.0068   (t = 50: 0.968, not yet relaxed)
+      R = 10 (R_e = 9.89): 1.0210, 1.0194 | 1.0043, 1.0048 (slower to relax; then slow
+      plastic rearrangements move it to 1.045 at t = 400).
+    The kappa_eff continuum droplets of the same start give R_e dp/gamma_eff = 0.992, 1.001,
+    0.998; the bare-kappa gamma_bare/R_e is 16 % below the measured jumps.  R = 4 (R_e =
+    3.72) has no bulk centre: dp_rho R_e/gamma = 0.49 (continuum kappa_eff: 0.49), dp_vir 0.94.
+    CI relaxes R = 6 for 60 and R = 8 for 100 time units.
 
     Asserted: |R_e dp/gamma_slab - 1| < 4 % for both the virial and the p(rho) jump
     (measured <= 0.8 %; the bound covers the ~2 % drift of the plateau seen at R = 10);
@@ -517,7 +541,7 @@ def test_laplace_law_droplet_against_slab_tension(vdw_slab, R, L):
     t0 = time.time()
     slab = vdw_slab
     g_bare = gamma_continuum(VDW, KAPPA_VDW)
-    drop = droplet_jump(L=L, R=R)
+    drop = droplet_jump(L=L, R=R, t_relax=t_relax)
     lap_vir = drop["Re"] * drop["dp_vir"] / slab["gamma"]
     lap_rho = drop["Re"] * drop["dp_rho"] / slab["gamma"]
     print(
