@@ -78,15 +78,16 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
 
     The flow at fixed positions has a floor: the relaxed droplet keeps small spurious
     currents, and masses slowly drift along grid-scale directions that F_h hardly sees
-    (DESIGN.md §3 (v), (vi)).  So the iteration also stops at a plateau: when the
-    smallest |b| of the last ``patience`` iterations is not 1 % below the smallest of
-    the ``patience`` iterations before (windows, because |b| is not monotone: sound
-    waves make it dip and rebound).  It returns the final state (H only decreases
-    along the flow).
+    (DESIGN.md §3 (v), (vi)); in stiff scenes that drift grows until a mass becomes
+    negative.  So the iteration also stops at a plateau: when the smallest |b| of the
+    last ``patience`` iterations is not 1 % below the smallest of the ``patience``
+    iterations before (windows, because |b| is not monotone: sound waves make it dip
+    and rebound), or when the drift makes a mass non-positive.  It returns the state
+    of smallest |b| after the first window (earlier dips are transients).
 
     Returns (m, P, info): info = dict(residual (relative to scale), abs_residual,
-    iterations, H (energy), history (|b| per iteration), converged, stop).
-    m (N,), P (N, d).
+    iterations, best_iteration, H (energy), history (|b| per iteration), converged,
+    stop in {"tolerance", "plateau", "unstable", "max_iter"}).  m (N,), P (N, d).
     """
     n, d = m.shape[0], flow.g.dim
     P = np.zeros((n, d)) if P is None else P.copy()
@@ -95,6 +96,7 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     hist = []
     stop = "max_iter"
     W = max(1, int(patience))
+    best = None  # (|b|, M, P, forces, iteration)
     for it in range(max_iter + 1):
         fr = flow.forces(M, PP)
         bm, bP = flow.rates(M, PP, fr, [1.0])
@@ -105,21 +107,33 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
         if progress is not None:
             progress(it, r / scale)
         if not np.isfinite(r) or r > 1e6 * scale:
+            if best is not None:
+                stop = "unstable"
+                break
             raise FloatingPointError(f"endpoint relaxation diverged at iteration {it} "
                                      f"(|b| = {r:.3e}); lower path.relax_dt = {dt}")
         if r <= tol * scale:
+            best = (r, M, PP, fr, it)
             stop = "tolerance"
             break
-        if it >= 2 * W and it % W == 0 and min(hist[-W:]) > 0.99 * min(hist[-2 * W : -W]):
+        if (it >= W or it == max_iter) and (best is None or r < best[0]):
+            best = (r, M, PP, fr, it)
+        if it >= 2 * W and min(hist[-W:]) > 0.99 * min(hist[-2 * W : -W]):
             stop = "plateau"
             break
         if it == max_iter:
             break
-        M = M + dt * bm
-        PP = PP + dt * bP
-        if np.any(M <= 0):
+        Mn = M + dt * bm
+        if np.any(Mn <= 0):
+            if best is not None:
+                stop = "unstable"
+                break
             raise FloatingPointError(f"endpoint relaxation produced a non-positive mass at "
                                      f"iteration {it}; lower path.relax_dt = {dt}")
+        M, PP = Mn, PP + dt * bP
+    if best is None:  # stopped before the first window ended
+        best = (r, M, PP, fr, it)
+    r, M, PP, fr, itb = best
     H = float(fr.free_energy[0] + flow.kinetic(M, PP)[0])
-    return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, H=H, history=hist,
-                             converged=stop == "tolerance", stop=stop)
+    return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, best_iteration=itb, H=H,
+                             history=hist, converged=stop == "tolerance", stop=stop)
