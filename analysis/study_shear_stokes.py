@@ -34,8 +34,8 @@ import argparse
 import time
 
 import numpy as np
-from scipy.special import erf
 
+from pyworkflow import shear
 from pyworkflow.lmpsession import PairSettings, ParticleSystem
 
 X, LY, RHO, ETA = 10.0, 20.0, 1.1, 1.0
@@ -44,22 +44,11 @@ CS = np.sqrt(RHO * 0.5 * (2 * (RHO - 3) ** 2 + 8 * (RHO - 1) * (RHO - 3) + 2 * (
 
 
 def stokes(y, c):
-    Y = LY / 2
-    F0 = np.sqrt(np.pi) * EPS2 * RHO * c * NX * (1 - np.exp(-(X**2) / (4 * EPS1**2))) / X
-    s = F0 / (2 * ETA)
-
-    def lam(d):
-        return d * erf(d / EPS2) + EPS2 / np.sqrt(np.pi) * np.exp(-(d**2) / EPS2**2)
-
-    d0 = np.mod(y + Y, LY) - Y
-    d1 = np.mod(y, LY) - Y
-    return s * (lam(d0) - lam(d1) - (d0**2 - d1**2) / (2 * Y))
+    return shear.stokes_profile(y, X, LY, RHO, ETA, c, NX, EPS1, EPS2)[0]
 
 
 def mean_force(y, c):
-    gu = np.exp(-((y - LY / 2) ** 2) / EPS2**2)
-    gl = np.exp(-(y**2) / EPS2**2) + np.exp(-((y - LY) ** 2) / EPS2**2)
-    return RHO * c * NX * (1 - np.exp(-(X**2) / (4 * EPS1**2))) / X * (gu - gl)
+    return shear.mean_force(y, X, LY, RHO, c, NX, EPS1, EPS2)
 
 
 def run_case(a, sigma, dt, c, t_spin, t_avg, samples=40):

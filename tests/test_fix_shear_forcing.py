@@ -27,11 +27,11 @@ import ctypes
 
 import numpy as np
 import pytest
-from scipy.special import erf
 
 import pyworkflow  # noqa: F401  (loads libmpi, puts the plugin on LAMMPS_PLUGIN_PATH)
 import lammps
 
+from pyworkflow.shear import stokes_profile
 from pyworkflow.lmpsession import PairSettings, ParticleSystem
 
 
@@ -80,20 +80,6 @@ def grad_phi_fd(p, X, L, c, nx, e1, e2, h=1e-5):
         g[:, a] = (phi_frozen(p + dp, state, X, L, c, nx, e1, e2)
                    - phi_frozen(p - dp, state, X, L, c, nx, e1, e2)) / (2 * h)
     return g
-
-
-def stokes_profile(y, X, L, rho, eta, c, nx, e1, e2):
-    """x-averaged steady Stokes velocity u(y) (zero mean); also s and F0."""
-    Y = L / 2
-    F0 = np.sqrt(np.pi) * e2 * rho * c * nx * (1 - np.exp(-(X**2) / (4 * e1**2))) / X
-    s = F0 / (2 * eta)
-
-    def lam(d):
-        return d * erf(d / e2) + e2 / np.sqrt(np.pi) * np.exp(-(d**2) / e2**2)
-
-    d0 = np.mod(y + Y, L) - Y
-    d1 = np.mod(y, L) - Y
-    return s * (lam(d0) - lam(d1) - (d0**2 - d1**2) / (2 * Y)), s, F0
 
 
 # ---------------------------------------------------------------------------
