@@ -30,7 +30,7 @@ SCENE = os.path.join(os.path.dirname(HERE), "inputs", "scenes", "droplet-2d-smal
 
 VARIANTS = {
     "default": {},
-    "simplified": {"path.method": "simplified"},
+    "projected": {"path.method": "projected"},
     "centered-tangent": {"path.tangent": "centered"},
     "lambda=0.1": {"path.momentum_weight": 0.1},
     "lambda=1": {"path.momentum_weight": 1.0},

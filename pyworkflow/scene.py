@@ -84,7 +84,8 @@ class PathSettings:
     """Settings of the projected string iteration (DESIGN.md §3)."""
 
     images: int
-    method: str = "projected"  # "projected" (normal component) or "simplified" (full force)
+    method: str = "simplified"  # "simplified" (full force, then reparametrize; measured
+    # ~9 % fewer iterations, same barrier) or "projected" (normal component only)
     tangent: str = "upwind"  # "upwind" (by energy) or "centered"
     dt: float = 0.05  # pseudo-time step (time units)
     max_iter: int = 3000

@@ -6,9 +6,10 @@ Each iteration:
 1. LAMMPS forces of every interior image (F^C, -R v, F_h) at fixed positions;
 2. the highest-H image k*; images before it follow the adjoint flow (sign -1), the
    others the downhill flow (sign +1) (seed step 3; :mod:`pyworkflow.flow`);
-3. the unit tangent tau_k: upwind by energy (``method = "projected"``: the neighbour of
-   higher H, Henkelman-Jonsson weighting at extrema) and the update with the normal
-   component b - <b, tau> tau; or (``"simplified"``) the full b;
+3. the unit tangent tau_k (``tangent = "upwind"``: towards the neighbour of higher H,
+   Henkelman-Jonsson weighting at extrema; or ``"centered"``) and the update: the full
+   b (``method = "simplified"``, the default: the reparametrization removes the
+   tangential part) or its normal component b - <b, tau> tau (``"projected"``);
 4. the climbing image (after ``climb_after`` iterations, once the relative residual
    is below ``climb_below``; it stays on then): k* moves with
    b - 2 <b, tau> tau, i.e. up along the string and down across it;

@@ -40,7 +40,7 @@ images = 8
 def test_minimal_scene_has_defaults():
     s = S.parse(MINIMAL)
     assert s.particles.rc == pytest.approx(1.8)
-    assert s.path.method == "projected" and s.shear is None
+    assert s.path.method == "simplified" and s.shear is None
     assert s.source == MINIMAL
 
 
