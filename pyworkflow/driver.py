@@ -16,8 +16,6 @@ import numpy as np
 from . import endpoints, pathfile
 from .engine import FixedEngine, pair_settings
 from .flow import Flow
-from .kernel import Kernel
-from .lattice import positions as lattice_positions
 from .remap import Geometry
 from .scene import Scene
 from .string import PathString, StringStep, linear_string
@@ -52,9 +50,8 @@ def momentum_weight(scene) -> float:
 
 def setup(scene: Scene) -> Setup:
     """Build positions, the Voronoi operators and the LAMMPS engine (once per scene)."""
-    pa = scene.particles
-    x = lattice_positions(scene.box, pa.spacing, pa.lattice)
-    g = Geometry(x, scene.box, Kernel.from_scene(scene), pa.spacing, pa.quadrature)
+    g = Geometry.from_scene(scene)
+    x = g.positions
     eng = FixedEngine(scene.box, x, pair_settings(scene))
     return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene)), x)
 

@@ -52,8 +52,6 @@ import numpy as np
 
 from . import endpoints
 from .engine import pair_settings
-from .kernel import Kernel
-from .lattice import positions as lattice_positions
 from .lmpsession import ParticleSystem
 from .remap import Geometry
 
@@ -63,10 +61,7 @@ SUMMARY = "summary.h5"
 
 def geometry(scene) -> Geometry:
     """Voronoi geometry of the scene's fixed lattice (the endpoint particles)."""
-    pa = scene.particles
-    x = lattice_positions(scene.box, pa.spacing, pa.lattice)
-    return Geometry(x, scene.box, Kernel.from_scene(scene), pa.spacing,
-                    pa.quadrature)
+    return Geometry.from_scene(scene)
 
 
 def droplet_centre(scene) -> np.ndarray:

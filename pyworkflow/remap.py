@@ -83,6 +83,16 @@ class Geometry:
         # the truncation and quadrature error): reported, then normalized away
         self.kernel_mass_error = float(np.abs(colsum - 1.0).max())
 
+    @classmethod
+    def from_scene(cls, scene, positions=None):
+        """Geometry of a scene's fixed lattice ([particles] table); ``positions``
+        default to the scene's lattice."""
+        from .lattice import positions as lattice_positions
+
+        pa = scene.particles
+        x = lattice_positions(scene.box, pa.spacing, pa.lattice) if positions is None else positions
+        return cls(x, scene.box, Kernel.from_scene(scene), pa.spacing, pa.quadrature)
+
     # -- fields --------------------------------------------------------------
     def cell_integral(self, values):
         """int_{V_j} u for u given on the quadrature points, shape (Nq, ...) -> (N, ...)."""

@@ -109,7 +109,7 @@ def build_plane(sc: S.Scene, positions) -> Plane:
     kern = Kernel.from_scene(sc)
     box = np.asarray(sc.box, dtype=float)
     if sc.dimension == 2:
-        g = Geometry(positions, box, kern, pa.spacing, pa.quadrature)
+        g = Geometry.from_scene(sc, positions)
         return Plane(g.grid_shape, (0.0, box[0], 0.0, box[1]), "", g.K, g)
     counts = [max(1, int(round(L * pa.quadrature / pa.spacing))) for L in box[:2]]
     axes = [(np.arange(c) + 0.5) * L / c for c, L in zip(counts, box[:2])]
