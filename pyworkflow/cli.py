@@ -47,7 +47,7 @@ def _check(a):
     fl = sc.fluid
     print(f"{sc.name}: {sc.dimension}D box {sc.box}, {len(x)} particles "
           f"({sc.particles.lattice}, spacing {sc.particles.spacing}, sigma {sc.particles.sigma}, "
-          f"cutoff {sc.particles.rc})")
+          f"cutoff {sc.particles.rc:.6g}, {sc.particles.kernel} kernel)")
     print(f"fluid: A {fl.A}, rho_v {fl.rho_v}, rho_l {fl.rho_l}, kappa {fl.kappa}, "
           f"rho_mean {fl.rho_mean} (spinodal {fl.spinodal[0]:.4g}), width {fl.width:.4g}, "
           f"tension {fl.tension:.4g}")
