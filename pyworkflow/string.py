@@ -26,7 +26,6 @@ mass of every image is conserved to round-off.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,7 +163,3 @@ def linear_string(MA, PA, MB, PB, K):
     M = (1 - t)[:, None] * MA[None] + t[:, None] * MB[None]
     P = (1 - t)[:, None, None] * PA[None] + t[:, None, None] * PB[None]
     return M, P
-
-
-def clock():
-    return time.perf_counter()
