@@ -21,6 +21,7 @@
 #include "comm.h"
 #include "domain.h"
 #include "error.h"
+#include "memory.h"
 #include "update.h"
 
 #include <cmath>
@@ -44,8 +45,14 @@ FixShearForcing::FixShearForcing(LAMMPS *lmp, int narg, char **arg) : Fix(lmp, n
   extvector = 1;
   energy_global_flag = 1;
   dynamic_group_allow = 1;
+  // per-atom array: phi(r_k) (energy/mass) and the force on k (x, y, z), zero outside
+  // the group; atom-based so that it migrates with the atoms (grow/copy/exchange)
+  peratom_flag = 1;
+  size_peratom_cols = 4;
+  peratom_freq = 1;
   c = eps1 = eps2 = 0.0;
   nx = 0;
+  peratom = nullptr;
 
   // keyword/value pairs after "fix ID group shear/forcing", in any order, each once
   const int nargs = narg - 3;
@@ -103,6 +110,19 @@ FixShearForcing::FixShearForcing(LAMMPS *lmp, int narg, char **arg) : Fix(lmp, n
 
   for (int k = 0; k < 5; k++) esum[k] = esum_all[k] = 0.0;
   sum_flag = 0;
+
+  FixShearForcing::grow_arrays(atom->nmax);
+  atom->add_callback(Atom::GROW);
+  for (int i = 0; i < atom->nlocal; i++)
+    for (int k = 0; k < 4; k++) peratom[i][k] = 0.0;
+}
+
+/* ---------------------------------------------------------------------- */
+
+FixShearForcing::~FixShearForcing()
+{
+  atom->delete_callback(id, Atom::GROW);
+  memory->destroy(peratom);
 }
 
 /* ---------------------------------------------------------------------- */
@@ -239,6 +259,8 @@ void FixShearForcing::post_force(int /*vflag*/)
   sum_flag = 0;
 
   for (int i = 0; i < nlocal; i++) {
+    double *out = peratom[i];
+    out[0] = out[1] = out[2] = out[3] = 0.0;
     if (!(mask[i] & groupbit)) continue;
     const double m = rmass ? rmass[i] : mass[type[i]];
     double phi, px, py;
@@ -246,6 +268,9 @@ void FixShearForcing::post_force(int /*vflag*/)
     const double fx = -m * px, fy = -m * py;
     f[i][0] += fx;
     f[i][1] += fy;
+    out[0] = phi;
+    out[1] = fx;
+    out[2] = fy;
     esum[0] += m * phi;
     esum[1] += fx;
     esum[2] += fy;
@@ -289,4 +314,36 @@ void *FixShearForcing::extract(const char *name, int &dim)
   if (strcmp(name, "eps2") == 0) return (void *) &eps2;
   if (strcmp(name, "nx") == 0) return (void *) &nx;
   return nullptr;
+}
+
+/* ----------------------------------------------------------------------
+   per-atom array: allocation and migration with the atoms
+------------------------------------------------------------------------- */
+
+void FixShearForcing::grow_arrays(int nmax)
+{
+  memory->grow(peratom, nmax, 4, "shear/forcing:peratom");
+  array_atom = peratom;
+}
+
+void FixShearForcing::copy_arrays(int i, int j, int /*delflag*/)
+{
+  for (int k = 0; k < 4; k++) peratom[j][k] = peratom[i][k];
+}
+
+int FixShearForcing::pack_exchange(int i, double *buf)
+{
+  for (int k = 0; k < 4; k++) buf[k] = peratom[i][k];
+  return 4;
+}
+
+int FixShearForcing::unpack_exchange(int nlocal, double *buf)
+{
+  for (int k = 0; k < 4; k++) peratom[nlocal][k] = buf[k];
+  return 4;
+}
+
+double FixShearForcing::memory_usage()
+{
+  return 4.0 * atom->nmax * sizeof(double);
 }

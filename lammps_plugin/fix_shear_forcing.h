@@ -15,6 +15,7 @@ namespace LAMMPS_NS {
 class FixShearForcing : public Fix {
  public:
   FixShearForcing(class LAMMPS *, int, char **);
+  ~FixShearForcing() override;
 
   int setmask() override;
   void init() override;
@@ -25,6 +26,11 @@ class FixShearForcing : public Fix {
   double compute_scalar() override;
   double compute_vector(int) override;
   void *extract(const char *, int &) override;
+  void grow_arrays(int) override;
+  void copy_arrays(int, int, int) override;
+  int pack_exchange(int, double *) override;
+  int unpack_exchange(int, double *) override;
+  double memory_usage() override;
 
   // phi(x, y) per unit mass and its smooth gradient (dphi/dx, dphi/dy), at a
   // position given relative to boxlo (any value: it is wrapped into the box)
@@ -40,6 +46,9 @@ class FixShearForcing : public Fix {
   double esum[5];        // energy, Fx, Fy, Fz, power (this rank)
   double esum_all[5];    // summed over ranks
   int sum_flag;          // esum_all is up to date
+
+  // per-atom output of the last call: phi (energy/mass), Fx, Fy, Fz (force)
+  double **peratom;
 
   void check_box();
 };
