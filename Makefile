@@ -3,7 +3,7 @@ PY      ?= python3
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 DEPS    := "lammps[mpi]==2025.7.22.4.0" mpich mpi4py numpy scipy h5py matplotlib tqdm \
-           pytest MDAnalysis scikit-build-core cmake ninja
+           pytest hypothesis MDAnalysis scikit-build-core cmake ninja
 STAMP   := $(VENV)/.deps-stamp
 SOURCES := $(wildcard lammps_plugin/*.cpp lammps_plugin/*.h lammps_plugin/CMakeLists.txt \
            pyworkflow/*.py) pyproject.toml
@@ -11,9 +11,9 @@ SCENE   ?= inputs/scenes/droplet-2d-small.toml
 NAME    := $(basename $(notdir $(SCENE)))
 OUT     ?= out
 
-.PHONY: install run test bench demo-lmp clean
+.PHONY: install run test bench demo-lmp clean mutations
 
-$(STAMP):
+$(STAMP): Makefile
 	test -x $(VPY) || $(PY) -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q $(DEPS)
@@ -42,6 +42,11 @@ test: install
 bench: install
 	$(VPY) analysis/bench_pair.py
 	$(VPY) analysis/bench_path.py
+
+# Mutation check (not in CI): plants each bug of analysis/mutations.toml in a temporary
+# copy and runs its mapped tests; fails if one survives.  ARGS=--all: the whole suite.
+mutations: install
+	$(VPY) analysis/mutations.py $(ARGS)
 
 clean:
 	rm -rf build $(VENV)/.install-stamp

@@ -12,7 +12,10 @@ from __future__ import annotations
 import ctypes
 from importlib import metadata
 
-__version__ = "0.1.0"
+try:  # the installed distribution's version (pyproject.toml), not a copy of it
+    __version__ = metadata.version("pyworkflow")
+except metadata.PackageNotFoundError:  # imported from a checkout that was never installed
+    __version__ = "0.1.0"
 
 
 def _load_libmpi() -> None:

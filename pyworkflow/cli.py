@@ -1,93 +1,223 @@
-"""Command line: ``python -m pyworkflow SUBCOMMAND ...``.
+"""Command line: ``python -m pyworkflow [--debug] SUBCOMMAND ...``.
 
 * ``path SCENE.toml -o OUT.h5 [--resume] [--max-iter N] [--quiet]``: minimum action path;
 * ``report OUT.h5 [-o DIR]``: figures of a path file (snapshots, H and max|v| along it);
-* ``check SCENE.toml``: validate a scene file and print what it sets up;
+* ``check SCENE.toml``: validate a scene file for the path and print what it sets up,
+  with the memory and time estimates;
 * ``dynamics SCENE.toml [-o OUTDIR] [--steps N] [--quiet]``: particle dynamics of a scene
-  (trajectory.lammpstrj and summary.h5 in OUTDIR, default ./dynamics-NAME).
+  (trajectory.lammpstrj and summary.h5 in OUTDIR, default ./dynamics-NAME);
+* ``action OUT.h5 [-o OUT.json]``: Freidlin-Wentzell action of a path file against its
+  barrier, and the residual of the recipe's adjoint flow at endpoint A
+  (:mod:`pyworkflow.action`).
+
+Exit codes: 0 done; 1 bad input (one line ``error: ...`` naming the key, file or
+option; also an unusable command line); 2 not converged, or interrupted by SIGINT /
+SIGTERM after writing a checkpoint (continue with ``--resume``); 3 blew up (the
+message names the setting to change); 4 internal error (a bug: rerun with
+``--debug`` and report the traceback).  ``--debug`` (anywhere on the line) prints
+the traceback of any error, the exit code stays the same.  Progress bars are drawn
+only on a terminal; in a log a status line is written every
+``PYWORKFLOW_STATUS_EVERY`` seconds (default 60).  ``--quiet`` hides progress,
+never warnings.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shlex
 import sys
+import traceback
+
+EXIT_OK, EXIT_INPUT, EXIT_NOT_CONVERGED, EXIT_BLEW_UP, EXIT_INTERNAL = 0, 1, 2, 3, 4
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors as exit 1 (bad input) and a one-line message."""
+
+    def error(self, message):
+        raise _UsageError(f"{message} (see {self.prog} --help)")
+
+
+def _warn(msg):
+    print(f"warning: {msg}", file=sys.stderr, flush=True)
+
+
+def _positive(name, value):
+    from .errors import UserError
+
+    if value is not None and value < 1:
+        raise UserError(f"{name} must be >= 1, got {value}")
+    return value
 
 
 def _path(a):
     from . import scene as S
-    from .driver import PathDiverged, run_path
 
+    _positive("--max-iter", a.max_iter)
     sc = S.load(a.scene)
-    try:
-        res = run_path(sc, a.output, resume=a.resume, quiet=a.quiet, max_iter=a.max_iter)
-    except (PathDiverged, FloatingPointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 3
-    print(f"{sc.name}: barrier {res.barrier:.6g} (energy, lj units), relative residual "
+    S.check_path(sc)  # physics first: a refused scene never imports LAMMPS
+    from .driver import run_path
+
+    a._resume_cmd = shlex.join(["python", "-m", "pyworkflow", "path", a.scene, "-o", a.output,
+                                "--resume"])
+    res = run_path(sc, a.output, resume=a.resume, quiet=a.quiet, max_iter=a.max_iter)
+    what = ("H_TS - H_III, quasi-energy of the driven system; energy, lj units"
+            if sc.shear is not None else "energy, lj units")
+    print(f"{sc.name}: barrier {res.barrier:.6g} ({what}), relative residual "
           f"{res.residual:.3e}, {res.iteration} iterations, converged {res.converged}, "
           f"saddle image {res.saddle_index} -> {a.output}")
-    return 0 if res.converged else 2
+    return EXIT_OK if res.converged else EXIT_NOT_CONVERGED
+
+
+def _outdir(path, what="-o"):
+    """An output folder that exists or can be made, and is writable (UserError)."""
+    import tempfile
+
+    from .errors import UserError
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise UserError(f"{what} {path} exists and is not a folder")
+    try:
+        os.makedirs(path, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".pyworkflow-probe-")
+        os.close(fd)
+        os.remove(probe)
+    except OSError as e:
+        raise UserError(f"cannot write in the output folder {path}: {e.strerror or e}") from None
 
 
 def _report(a):
+    from . import pathfile
     from .report import report
 
+    pathfile.read_checked(a.pathfile)
+    if a.outdir is not None:
+        _outdir(a.outdir)
+    else:
+        _outdir(os.path.dirname(os.path.abspath(a.pathfile)), "the folder of")
     files = report(a.pathfile, a.outdir)
     for f in files:
         print(f)
-    return 0
+    return EXIT_OK
+
+
+def _action(a):
+    import json
+
+    import numpy as np
+
+    from . import pathfile
+    from . import scene as S
+    from .action import endpoint_residuals, path_action
+    from .driver import setup
+
+    st = pathfile.read_checked(a.pathfile)
+    sc = S.parse(st.scene)
+    su = setup(sc)
+    try:
+        act = path_action(su.flow, st.mass, st.momentum, st.saddle_index)
+        down, adj = endpoint_residuals(su.flow, st.mass[0], st.momentum[0])
+        fr, *parts = su.flow.evaluate(st.mass, st.momentum)
+        sign = np.where(np.arange(len(st.mass)) < st.saddle_index, -1.0, 1.0)
+        bmax = float(su.flow.norm(*su.flow.combine(*parts, sign)).max())
+    finally:
+        su.close()
+    ratio = act.S_uphill / st.barrier if st.barrier > 0 else float("nan")
+    print(f"{sc.name}: barrier {st.barrier:.6g}; Freidlin-Wentzell action of the path: uphill "
+          f"{act.S_uphill:.6g} ({ratio:.3f} x barrier), identity sum v.Rv dt {act.S_identity_uphill:.6g}, "
+          f"downhill {act.S_downhill:.3g} (energy, lj units; rate exponent S/kT)")
+    print(f"endpoint A: |b| downhill {down:.3g}, adjoint {adj:.3g} = {adj / bmax:.3g} of the largest "
+          f"rate along the path (0 for a gradient system); segments at the geometric duration: "
+          f"{act.geometric}")
+    if a.output:
+        d = act.summary()
+        d.update(barrier=st.barrier, endpoint_A_downhill=down, endpoint_A_adjoint=adj, max_rate=bmax,
+                 pathfile=str(a.pathfile))
+        with open(a.output, "w") as f:
+            json.dump(d, f, indent=1)
+        print(a.output)
+    return EXIT_OK
 
 
 def _check(a):
+    from . import resources
     from . import scene as S
-    from .lattice import positions
 
     sc = S.load(a.scene)
-    x = positions(sc.box, sc.particles.spacing, sc.particles.lattice)
-    fl = sc.fluid
-    print(f"{sc.name}: {sc.dimension}D box {sc.box}, {len(x)} particles "
-          f"({sc.particles.lattice}, spacing {sc.particles.spacing}, sigma {sc.particles.sigma}, "
-          f"cutoff {sc.particles.rc:.6g}, {sc.particles.kernel} kernel)")
+    fl, pa = sc.fluid, sc.particles
+    est = resources.estimate(sc)
+    print(f"{sc.name}: {sc.dimension}D box {sc.box}, {est.particles} particles "
+          f"({pa.lattice}, spacing {pa.spacing}, sigma {pa.sigma}, "
+          f"cutoff {pa.rc:.6g}, {pa.kernel} kernel)")
     print(f"fluid: A {fl.A}, rho_v {fl.rho_v}, rho_l {fl.rho_l}, kappa {fl.kappa}, "
           f"rho_mean {fl.rho_mean} (spinodal {fl.spinodal[0]:.4g}), width {fl.width:.4g}, "
           f"tension {fl.tension:.4g}")
-    return 0
+    for w in S.advice(sc):
+        _warn(w)
+    S.check_path(sc)
+    win = S.droplet_window(sc)
+    print(f"droplet (classical nucleation in this box): critical radius {win['R_star']:.3g}, "
+          f"stable radius {win['R_B']:.3g}, initial radius "
+          f"{S.mass_balance_radius(sc) if sc.path.droplet_radius == 'auto' else sc.path.droplet_radius:.3g}")
+    avail = resources.available_bytes()
+    print(f"estimate: {est.describe()}; {est.seconds_per_iteration:.3g} s per string iteration "
+          f"(up to {est.seconds_per_iteration * sc.path.max_iter / 60:.3g} min for "
+          f"path.max_iter = {sc.path.max_iter}); memory available now: "
+          f"{resources.gb(avail) if avail is not None else 'unknown'}")
+    if sc.shear is not None:
+        sh = sc.shear
+        print(f"shear: fix shear/forcing c {sh.c} nx {sh.nx} eps1 {sh.eps1} eps2 {sh.eps2}; "
+              f"the path runs from the sheared vapor III to the sheared droplet IV "
+              f"(README, Shear flow)")
+    resources.require(sc)
+    print("ok")
+    return EXIT_OK
 
 
 def _dynamics(a):
+    from . import resources
     from . import scene as S
     from .dynamics import run_dynamics
 
+    _positive("--steps", a.steps)
     sc = S.load(a.scene)
     out = a.outdir or f"dynamics-{sc.name}"
+    resources.require(sc, images=1, what="dynamics")
+    _outdir(out)
     res = run_dynamics(sc, out, steps=a.steps, quiet=a.quiet)
     if res.rank != 0:
-        return 0
+        return EXIT_OK
     th = res.thermo
     print(f"{sc.name}: {int(th['step'][-1])} steps of dt {sc.dynamics.dt} "
           f"({'noise kT ' + repr(sc.fluid.kT) if sc.fluid.kT > 0 else 'deterministic'}"
           f"{', shear' if sc.shear is not None else ''}), pe {th['pe'][0]:.8g} -> "
           f"{th['pe'][-1]:.8g}, ke {th['ke'][-1]:.4g} (lj units), {res.wall_time:.1f} s "
           f"-> {res.trajectory}, {res.summary}")
-    return 0
+    return EXIT_OK
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m pyworkflow", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def _parser():
+    p = _Parser(prog="python -m pyworkflow", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true", help="show the traceback of any error")
     sub = p.add_subparsers(dest="cmd", required=True)
     q = sub.add_parser("path", help="compute the minimum action path of a scene")
     q.add_argument("scene")
     q.add_argument("-o", "--output", required=True, help="path file (HDF5)")
     q.add_argument("--resume", action="store_true", help="continue from the checkpoint in OUTPUT")
     q.add_argument("--max-iter", type=int, default=None, help="override path.max_iter")
-    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    q.add_argument("--quiet", action="store_true", help="no progress (warnings are still shown)")
     q.set_defaults(func=_path)
     r = sub.add_parser("report", help="figures of a path file")
     r.add_argument("pathfile")
     r.add_argument("-o", "--outdir", default=None, help="folder for the figures (default: beside the file)")
     r.set_defaults(func=_report)
-    c = sub.add_parser("check", help="validate a scene file")
+    c = sub.add_parser("check", help="validate a scene file, estimate memory and time")
     c.add_argument("scene")
     c.set_defaults(func=_check)
     y = sub.add_parser("dynamics", help="particle dynamics of a scene (trajectory + summary)")
@@ -95,16 +225,53 @@ def main(argv=None):
     y.add_argument("-o", "--outdir", default=None,
                    help="output folder (default: ./dynamics-NAME)")
     y.add_argument("--steps", type=int, default=None, help="override dynamics.steps")
-    y.add_argument("--quiet", action="store_true", help="no progress bar")
+    y.add_argument("--quiet", action="store_true", help="no progress (warnings are still shown)")
     y.set_defaults(func=_dynamics)
-    a = p.parse_args(argv)
-    from .scene import SceneError
+    w = sub.add_parser("action", help="Freidlin-Wentzell action of a path file")
+    w.add_argument("pathfile")
+    w.add_argument("-o", "--output", default=None, help="write the per-segment numbers (JSON)")
+    w.set_defaults(func=_action)
+    return p
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [x for x in argv if x != "--debug"]
+    from . import provenance
+    from .errors import BlewUp, Interrupted, UserError
+
+    provenance.set_command(argv)
+    try:
+        a = _parser().parse_args(argv)
+    except _UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+
+    def fail(msg, code):
+        if debug:
+            traceback.print_exc()
+        print(msg, file=sys.stderr, flush=True)
+        return code
 
     try:
         return a.func(a)
-    except (SceneError, FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    except UserError as e:
+        return fail(f"error: {e}", EXIT_INPUT)
+    except (BlewUp, FloatingPointError) as e:
+        return fail(f"error: {e}", EXIT_BLEW_UP)
+    except Interrupted as e:
+        hint = getattr(a, "_resume_cmd", None)
+        more = f" ({hint})" if hint and "--resume" in str(e) else ""
+        return fail(f"{e}{more}", EXIT_NOT_CONVERGED)
+    except KeyboardInterrupt:
+        return fail("interrupted", EXIT_NOT_CONVERGED)
+    except OSError as e:  # a file the user named or the disk (permissions, full)
+        where = f" {e.filename}" if getattr(e, "filename", None) else ""
+        return fail(f"error:{where} {e.strerror or e}", EXIT_INPUT)
+    except Exception as e:  # a bug: one line, the traceback with --debug
+        return fail(f"internal error: {type(e).__name__}: {e} (rerun with --debug for the "
+                    f"traceback and report it)", EXIT_INTERNAL)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,20 +8,23 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import endpoints, pathfile
+from . import endpoints, errors, pathfile, progress, resources
 from .engine import FixedEngine, pair_settings
 from .flow import Flow
 from .remap import Geometry
-from .scene import Scene
+from .errors import BlewUp, Interrupted, UserError
+from .interrupt import SignalGuard
+from .scene import Scene, advice, check_path
 from .string import PathString, StringStep, linear_string
 
 
-class PathDiverged(RuntimeError):
+class PathDiverged(BlewUp):
     """The string iteration blew up; the last good state is in the checkpoint."""
 
 
@@ -52,17 +55,19 @@ def setup(scene: Scene) -> Setup:
     """Build positions, the Voronoi operators and the LAMMPS engine (once per scene)."""
     g = Geometry.from_scene(scene)
     x = g.positions
-    eng = FixedEngine(scene.box, x, pair_settings(scene))
+    eng = FixedEngine(scene.box, x, pair_settings(scene), forcing=scene.shear)
     return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene)), x)
 
 
 def _say(msg, quiet):
-    if not quiet:
-        print(msg, file=sys.stderr, flush=True)
+    """Messages and warnings: always shown (``quiet`` only hides progress bars)."""
+    print(msg, file=sys.stderr, flush=True)
 
 
 def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
-    """Relaxed endpoints A (vapor) and B (droplet): dict name -> dict(m, P, info).
+    """Relaxed endpoints A and B of the scene's kinds (:func:`endpoints.for_scene`:
+    vapor and droplet, or sheared vapor III and sheared droplet IV): dict name ->
+    dict(m, P, info, kind).
 
     B is relaxed first; its initial rate |b_0| is the scale of both residuals.
     ``scene`` (default: the setup's) gives the [path] settings.
@@ -72,9 +77,11 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
     dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
     out = {}
     ref = None
-    for name, kind in (("B", "droplet"), ("A", "vapor")):
-        m0 = endpoints.initial_masses(sc, su.geometry, kind)
-        bar = _bar(pa.relax_max_iter, f"relax {name} ({kind})", quiet)
+    epA, epB = endpoints.for_scene(sc)
+    for name, ep in (("B", epB), ("A", epA)):
+        kind = ep.kind
+        m0, P0 = ep.initial(sc, su.geometry)
+        bar = _bar(pa.relax_max_iter, f"relax {name} ({ep.description})", quiet)
         last = [0]
 
         def prog(it, r, bar=bar, last=last):
@@ -83,7 +90,7 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
                 last[0] = it
                 bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
 
-        m, P, info = endpoints.relax(su.flow, m0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
+        m, P, info = endpoints.relax(su.flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
                                      patience=endpoints.patience(sc, dt), ref=ref, progress=prog)
         if bar is not None:
             bar.close()
@@ -92,25 +99,23 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
         if info["stop"] != "tolerance":
             _say(f"endpoint {name}: stopped at the {info['stop']} after {info['iterations']} iterations, "
                  f"relative residual {info['residual']:.2e} (path.relax_tol = {pa.relax_tol})", quiet)
-        out[name] = dict(m=m, P=P, info=info)
+        out[name] = dict(m=m, P=P, info=info, kind=kind)
     return out
 
 
 def _bar(total, desc, quiet):
-    if quiet:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="it", file=sys.stderr, dynamic_ncols=True, leave=True)
+    """A progress bar on a terminal, a periodic status line in a log, None if quiet."""
+    return progress.bar(total, desc, quiet)
 
 
 def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref):
     fl = su.flow
     H, F = step.H, step.F
     kin = fl.kinetic(st.M, st.P)
+    ext = np.zeros_like(F) if step.Phi is None else step.Phi
     return pathfile.PathState(
         mass=st.M.copy(), momentum=st.P.copy(), positions=su.positions,
-        energy=H, free_energy=F, kinetic=kin, vmax=fl.vmax(st.M, st.P),
+        energy=H, free_energy=F, external=ext, kinetic=kin, vmax=fl.vmax(st.M, st.P),
         iteration=st.iteration, converged=converged,
         barrier=float(H[step.saddle] - H[0]), residual=step.residual / ref, residual_ref=ref,
         saddle_index=step.saddle, residual_A=ends["A"], residual_B=ends["B"],
@@ -119,113 +124,257 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
     )
 
 
+def check_output(out, resume=False, scene: Scene | None = None):
+    """Fail early (UserError) on an output path that cannot be written: a directory, a
+    missing or read-only folder, an existing file that is not a path file (never
+    overwritten), or with ``resume`` a checkpoint that is unreadable or belongs to
+    another scene."""
+    p = os.path.abspath(os.fspath(out))
+    if os.path.isdir(p):
+        raise UserError(f"output {out} is a directory: give a file name "
+                        f"(e.g. -o {os.path.join(os.fspath(out), 'path.h5')})")
+    parent = os.path.dirname(p)
+    if not os.path.isdir(parent):
+        raise UserError(f"output folder {parent} does not exist (create it first)"
+                        if not os.path.exists(parent) else f"{parent} is not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".pyworkflow-probe-")
+        os.close(fd)
+        os.remove(probe)
+    except OSError as e:
+        raise UserError(f"cannot write in the output folder {parent}: {e.strerror or e}") from None
+    if os.path.exists(p):
+        if not os.access(p, os.W_OK):
+            raise UserError(f"{out} exists and is not writable")
+        if resume:
+            old = pathfile.read_checked(p)
+            if scene is not None and old.scene != scene.source:
+                raise UserError(f"--resume: {out} was computed for a different scene file")
+        elif not pathfile.is_path_file(p):
+            raise UserError(f"{out} exists and is not a path file: refusing to overwrite it "
+                            f"(remove it or choose another -o)")
+
+
+def _warn(msg):
+    print(f"warning: {msg}", file=sys.stderr, flush=True)
+
+
 def run_path(scene: Scene, out, resume=False, quiet=False, max_iter=None, su: Setup | None = None):
     """Compute the minimum action path of ``scene`` and write it to ``out`` (HDF5).
 
-    Returns the final :class:`pathfile.PathState`.  Checkpoints go to ``out`` every
-    ``path.checkpoint_every`` iterations (``converged = False``); with ``resume`` the
-    iteration continues from that file.  If the iteration blows up (NaN, a
-    non-positive mass, or the residual growing by ``path.blowup_factor``), the last
-    checkpoint is kept and :class:`PathDiverged` is raised.
+    Returns the final :class:`pathfile.PathState`.
+
+    Before anything is computed: the path physics of the scene
+    (:func:`pyworkflow.scene.check_path`), the output path (:func:`check_output`) and,
+    when it builds its own set-up, the memory estimate
+    (:func:`pyworkflow.resources.require`) are checked (UserError).
+
+    Checkpoints (atomic: a temporary file, then a rename) go to ``out`` once the
+    endpoints are relaxed (phase "relaxed", iteration 0), then every
+    ``path.checkpoint_every`` iterations or ``path.checkpoint_seconds`` seconds,
+    whichever comes first (phase "string", ``converged = False``); with ``resume`` the
+    computation continues from that file and gives the same result bit for bit as an
+    uninterrupted run (a missing file: it starts from the beginning, with a warning).
+    SIGINT and SIGTERM write a checkpoint at the end of the current iteration and raise
+    :class:`pyworkflow.errors.Interrupted`; during the set-up and the endpoint
+    relaxation there is nothing to save half-way and they raise it at once.
+    If the endpoint relaxation or the iteration blows up (NaN, a non-positive mass, the
+    residual growing by ``path.blowup_factor``), the last good state is kept in ``out``
+    and :class:`PathDiverged` is raised; if endpoint B dissolves, a UserError.
     """
+    check_path(scene)
+    if max_iter is not None and (isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer))
+                                 or max_iter < 1):
+        raise UserError(f"--max-iter must be an integer >= 1, got {max_iter!r}")
+    check_output(out, resume, scene)
+    for w in advice(scene):
+        _warn(w)
     own = su is None
-    su = setup(scene) if own else su
-    if not own:
-        same = (su.scene.box == scene.box and su.scene.particles == scene.particles
-                and su.scene.fluid == scene.fluid and su.scene.dimension == scene.dimension)
-        if not same:
-            raise ValueError("run_path: the given setup was built for another box, fluid or particles")
-    try:
-        return _run(su, scene, out, resume, quiet, max_iter)
-    finally:
-        if own:
-            su.close()
+    if own:
+        resources.require(scene)
+    ctx = {"phase": "set-up", "checkpoint": resume and os.path.exists(out)}
+    with SignalGuard() as guard:
+        try:
+            su = setup(scene) if own else su
+            try:
+                if not own:
+                    same = (su.scene.box == scene.box and su.scene.particles == scene.particles
+                            and su.scene.fluid == scene.fluid and su.scene.dimension == scene.dimension)
+                    if not same:
+                        raise ValueError("run_path: the given setup was built for another box, "
+                                         "fluid or particles")
+                return _run(su, scene, out, resume, quiet, max_iter, guard, ctx)
+            finally:
+                if own:
+                    su.close()
+        except Interrupted as e:
+            if ctx.get("message"):
+                raise Interrupted(e.signum, ctx["message"]) from None
+            kept = (f"the checkpoint in {out} is kept: continue with --resume" if ctx["checkpoint"]
+                    else "nothing is saved before the endpoints are relaxed: --resume starts "
+                         "again from the beginning")
+            raise Interrupted(e.signum, f"interrupted by {e.signame} during the {ctx['phase']}; "
+                                        f"{kept}") from None
 
 
-def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter):
+def _evaluated(st: PathString, residual, climbing) -> StringStep:
+    """Energies of the string as it is now, as a StringStep (saddle = highest interior)."""
+    fr, H, F, Phi = st.evaluate()
+    return StringStep(residual, H, F, int(np.argmax(H[1:-1])) + 1, climbing, Phi)
+
+
+def _check_endpoints(su: Setup, sc: Scene, e):
+    """Relaxed endpoints must be finite, positive, settled, and B still a droplet."""
+    pa, fl = sc.path, sc.fluid
+    dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
+    for name in ("A", "B"):
+        m, P, info = e[name]["m"], e[name]["P"], e[name]["info"]
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(P)) and np.all(m > 0)):
+            raise PathDiverged(f"the relaxation of endpoint {name} blew up (non-finite or "
+                               f"non-positive masses): lower path.relax_dt = {dt}")
+        r = float(info.get("residual", 0.0))
+        if not np.isfinite(r) or r > 1.0:
+            raise PathDiverged(f"the relaxation of endpoint {name} did not settle: its residual "
+                               f"grew to {r:.3g} times the initial rate (stopped at the "
+                               f"{info.get('stop', '?')}): lower path.relax_dt = {dt}")
+    rho = e["B"]["m"] / su.geometry.volume
+    mid = 0.5 * (fl.rho_v + fl.rho_l)
+    if rho.max() < mid:
+        key = "path.droplet_radius" if pa.droplet_radius != "auto" else "fluid.rho_mean"
+        val = pa.droplet_radius if pa.droplet_radius != "auto" else fl.rho_mean
+        raise UserError(f"'{key}' = {val!r}: endpoint B dissolved during its relaxation (densest "
+                        f"cell {rho.max():.4g} < (rho_v + rho_l)/2 = {mid:.4g}), so there is no "
+                        f"droplet to reach; raise fluid.rho_mean, enlarge the box or raise "
+                        f"path.droplet_radius")
+
+
+def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=None):
     pa = sc.path
+    guard = SignalGuard() if guard is None else guard  # (not entered: no handlers)
+    ctx = {} if ctx is None else ctx
     t0 = time.perf_counter()
     hist = {"residual": [], "barrier": [], "wall_time": []}
+    if resume and not os.path.exists(out):
+        _warn(f"--resume: no checkpoint {out} yet; starting from the beginning")
+        resume = False
     if resume:
-        if not os.path.exists(out):
-            raise FileNotFoundError(f"--resume: no checkpoint {out}")
-        old = pathfile.read(out)
+        ctx["phase"] = "reading of the checkpoint"
+        old = pathfile.read_checked(out)
         if old.scene != sc.source:
-            raise ValueError(f"--resume: {out} was computed for a different scene file")
+            raise UserError(f"--resume: {out} was computed for a different scene file")
         if old.mass.shape != (pa.images, su.geometry.n):
-            raise ValueError(f"--resume: {out} has images of shape {old.mass.shape}")
+            raise UserError(f"--resume: {out} has images of shape {old.mass.shape}, the scene "
+                            f"{(pa.images, su.geometry.n)}")
+        if old.converged:
+            _say(f"{out} is already a converged path (iteration {old.iteration}); nothing to do", quiet)
+            return old
         M, P = old.mass, old.momentum
         hist = {k: list(v) for k, v in old.history.items()}
         ends = {"A": old.residual_A, "B": old.residual_B}
-        ref = old.residual_ref
+        ref = old.residual_ref if np.isfinite(old.residual_ref) else None
         it0 = old.iteration
         climbing = old.climbing
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
-        _say(f"resuming {out} at iteration {it0}", quiet)
+        good = old
+        _say(f"resuming {out} at iteration {it0}" + (" (endpoints relaxed)" if it0 == 0 else ""), quiet)
     else:
+        ctx["phase"] = "endpoint relaxation"
         e = relax_endpoints(su, quiet, sc)
+        guard.defer = True
+        _check_endpoints(su, sc, e)
         M, P = linear_string(e["A"]["m"], e["A"]["P"], e["B"]["m"], e["B"]["P"], pa.images)
         ends = {"A": e["A"]["info"]["residual"], "B": e["B"]["info"]["residual"]}
         ref = None
         it0 = 0
         climbing = False
+        good = None
+    guard.defer = True
+    ctx["phase"] = "string iteration"
     fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
     FA, FB = fend.free_energy
-    st = PathString(su.flow, M, P, pa, FA, FB)
+    PhiA, PhiB = (None, None) if fend.external is None else fend.external
+    st = PathString(su.flow, M, P, pa, FA, FB, PhiA, PhiB)
     st.iteration = it0
     st.climbing = climbing
+    if good is None:  # checkpoint of the relaxed endpoints and the initial string
+        good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan)
+        good.phase = "relaxed"
+        pathfile.write(out, good)
+        ctx["checkpoint"] = True
     total = pa.max_iter if max_iter is None else max_iter
+    best = min(hist["residual"]) if hist["residual"] else np.inf
+    converged = False
+    step = None
+    last_ck = time.monotonic()
     bar = _bar(total, f"path {sc.name}", quiet)
     if bar is not None:
         bar.update(min(it0, total))
-    best = np.inf
-    good = None
-    converged = False
-    step = None
-    while st.iteration < total:
-        M_prev, P_prev = st.M.copy(), st.P.copy()
-        if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
-                and hist["residual"][-1] < pa.climb_below):
-            st.climbing = True
-        step = st.step()
-        if ref is None:
-            ref = step.residual if step.residual > 0 else 1.0
-        rel = step.residual / ref
-        bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
-        if bad:
-            if bar is not None:
-                bar.close()
-            st.M, st.P = M_prev, P_prev
-            if good is not None:
+    try:
+        while st.iteration < total:
+            if guard.received is not None:
+                ctx["message"] = (f"interrupted by {errors.signame(guard.received)} at iteration "
+                                  f"{st.iteration}: checkpoint written to {out}; continue with --resume")
+                raise Interrupted(guard.received, ctx["message"])
+            M_prev, P_prev = st.M.copy(), st.P.copy()
+            if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
+                    and hist["residual"][-1] < pa.climb_below):
+                st.climbing = True
+            step = st.step()
+            if ref is None:
+                ref = step.residual if step.residual > 0 else 1.0
+            rel = step.residual / ref
+            bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
+            if bad:
+                st.M, st.P = M_prev, P_prev
                 pathfile.write(out, good)
-            raise PathDiverged(
-                f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
-                f"smallest mass {np.min(M_prev):.3e}): lower path.dt = {pa.dt}; "
-                f"last good state kept in {out}" + ("" if good is not None else " (none yet)"))
-        best = min(best, rel)
-        barrier = float(step.H[step.saddle] - step.H[0])
-        hist["residual"].append(rel)
-        hist["barrier"].append(barrier)
-        hist["wall_time"].append(time.perf_counter() - t0)
+                raise PathDiverged(
+                    f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
+                    f"smallest mass {np.min(M_prev):.3e}): lower path.dt = {pa.dt}; "
+                    f"last good state (iteration {good.iteration}) kept in {out}")
+            best = min(best, rel)
+            barrier = float(step.H[step.saddle] - step.H[0])
+            hist["residual"].append(rel)
+            hist["barrier"].append(barrier)
+            hist["wall_time"].append(time.perf_counter() - t0)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"res {rel:.2e} barrier {barrier:.5g}")
+            converged = step.climbing or not pa.climb
+            converged = converged and rel < pa.tol
+            if converged:
+                break
+            if (st.iteration % pa.checkpoint_every == 0 or guard.received is not None
+                    or time.monotonic() - last_ck >= pa.checkpoint_seconds):
+                good = _state(su, sc, st, step, hist, ends, False, ref)
+                good.phase = "string"
+                pathfile.write(out, good)
+                last_ck = time.monotonic()
+    finally:
         if bar is not None:
-            bar.update(1)
-            bar.set_postfix_str(f"res {rel:.2e} barrier {barrier:.5g}")
-        converged = step.climbing or not pa.climb
-        converged = converged and rel < pa.tol
-        if converged:
-            break
-        if st.iteration % pa.checkpoint_every == 0:
-            good = _state(su, sc, st, step, hist, ends, False, ref)
-            pathfile.write(out, good)
-    if bar is not None:
-        bar.close()
+            bar.close()
     # final energies of the state as it is now (after the last update)
-    fr, H, F = st.evaluate()
-    final = StringStep(step.residual if step else np.nan, H, F, int(np.argmax(H[1:-1])) + 1,
-                       step.climbing if step else False)
+    final = _evaluated(st, step.residual if step else np.nan, step.climbing if step else False)
     res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0)
+    res.phase = "final"
+    finite = all(np.all(np.isfinite(np.asarray(a, dtype=float)))
+                 for a in (res.energy, res.vmax, res.mass, res.momentum))
+    if not finite:
+        pathfile.write(out, good)
+        raise PathDiverged(f"the string has non-finite energies or velocities after iteration "
+                           f"{st.iteration}: lower path.dt = {pa.dt}; last good state "
+                           f"(iteration {good.iteration}) kept in {out}")
+    if converged and not res.barrier > 0:
+        # a result that cannot be right is never a converged file
+        res.converged = False
+        why = ("the kinetic energy of the steady flow at III exceeds the nucleation barrier, "
+               "so the recipe's H has no maximum above H_III (README, Shear flow: lower shear.c)"
+               if sc.shear is not None else
+               "H falls from endpoint A, which is then not a metastable state of this "
+               "discretization")
+        _warn(f"the converged string has barrier {res.barrier:.3g} <= 0: {why}; written as "
+              f"not converged")
     pathfile.write(out, res)
     if not converged:
-        _say(f"warning: not converged after {st.iteration} iterations (relative residual "
-             f"{res.residual:.2e} > path.tol = {pa.tol}); resume with --resume", quiet)
+        _warn(f"not converged after {st.iteration} iterations (relative residual "
+              f"{res.residual:.2e} > path.tol = {pa.tol}); resume with --resume")
     return res

@@ -13,7 +13,20 @@ total mass (``"droplet"``).  They then move under
 * ``fix shear/forcing`` when the scene has a ``[shear]`` table (and only then);
 
 with the timestep ``dynamics.dt``, for ``dynamics.steps`` steps, in chunks of
-``dynamics.thermo_every`` steps (a progress bar on stderr counts them).
+``dynamics.thermo_every`` steps (a progress bar on stderr counts them on a terminal;
+in a log, a status line every ``PYWORKFLOW_STATUS_EVERY`` seconds).
+
+Blow-ups are detected after every chunk and raise :class:`DynamicsBlewUp` (exit 3 on
+the command line) with a message naming ``dynamics.dt``: LAMMPS losing atoms (or
+another error of a run that went unstable), non-finite energies or momenta, and
+H = F_h + kinetic energy rising above its lowest value so far by more than
+``dynamics.blowup_tol`` times its initial value (friction only lowers H; with noise
+the allowance adds 2 N d kT, with shear the work the forcing can have done,
+twice the integral of |sum F.v| over the thermo samples).  SIGINT and SIGTERM stop
+the run at the end of the current chunk; the trajectory and the summary of the steps
+done are written (``status`` = "interrupted") and
+:class:`pyworkflow.errors.Interrupted` is raised (exit 2; dynamics runs are not
+resumed).
 
 With a ``[shear]`` table the droplet is centred at (X/2, Y/2[, Z/2]) with 2Y the y
 length of the box: midway between the forced layers at y = 0 and y = Y, where the mean
@@ -28,8 +41,11 @@ Output (:func:`run_dynamics`), in a folder:
   format="LAMMPSDUMP")`` reads it, masses included (``u.atoms.masses``); MDAnalysis
   shifts coordinates to the box origin, which changes only z (x, y start at 0);
 * ``summary.h5``: attributes ``scene`` (the TOML text), ``name``, ``seed``, ``noise``,
-  ``kT``, ``dt``, ``steps``, ``initial``, ``shear``, ``trajectory`` (file name),
-  ``commands`` (every LAMMPS command of the run, in order), ``units`` ("lj");
+  ``kT``, ``dt``, ``steps`` (steps done), ``initial``, ``shear``, ``trajectory`` (file
+  name), ``commands`` (every LAMMPS command of the run, in order), ``units`` ("lj"),
+  ``status`` ("finished", "interrupted" or "blew up"; then ``message`` says why and
+  there is no ``final`` group), and the provenance attributes of
+  :mod:`pyworkflow.provenance` (versions, git revision, command line, scene hash, seeds);
   datasets ``thermo/step``, ``thermo/time``, ``thermo/pe`` (pair energy F_h),
   ``thermo/ke``, ``thermo/etotal`` (pe + ke), ``thermo/momentum`` (n x d), and with
   shear ``thermo/shear_energy`` (sum m phi) and ``thermo/shear_power`` (sum F.v), one
@@ -43,20 +59,29 @@ Units: LAMMPS ``lj`` (reduced), those of the scene.
 
 from __future__ import annotations
 
-import sys
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import endpoints
-from .engine import pair_settings
+from . import endpoints, progress, provenance
+from .engine import pair_settings, shear_fix_command
+from .errors import BlewUp, Interrupted, UserError
+from .interrupt import SignalGuard
 from .lmpsession import ParticleSystem
 from .remap import Geometry
 
 TRAJECTORY = "trajectory.lammpstrj"
 SUMMARY = "summary.h5"
+
+# LAMMPS errors of a run that went unstable (the time step is too large)
+_UNSTABLE = ("Lost atoms", "Out of range atoms", "Non-numeric", "neighbor bins")
+
+
+class DynamicsBlewUp(BlewUp):
+    """The dynamics went unstable; the message names dynamics.dt."""
 
 
 def geometry(scene) -> Geometry:
@@ -65,11 +90,9 @@ def geometry(scene) -> Geometry:
 
 
 def droplet_centre(scene) -> np.ndarray:
-    """Centre of the initial droplet: the box centre, or (X/2, Y/2, ...) with shear."""
-    c = np.asarray(scene.box, dtype=float) / 2
-    if scene.shear is not None:
-        c[1] = scene.box[1] / 4
-    return c
+    """Centre of the initial droplet: the box centre, or (X/2, Y/2, ...) with shear
+    (the same place as the path's droplet endpoint, :func:`endpoints.droplet_centre`)."""
+    return endpoints.droplet_centre(scene)
 
 
 def initial_masses(scene, geom: Geometry | None = None) -> np.ndarray:
@@ -100,6 +123,8 @@ class DynamicsRun:
     commands: list = field(default_factory=list)
     records: list = field(default_factory=list)
     step: int = 0
+    failed: bool = False  # a blow-up was detected (LAMMPS's state is not usable)
+    _H: dict | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self):
         sc = self.scene
@@ -121,9 +146,7 @@ class DynamicsRun:
         lmp = self.system.lmp
         self.rank = lmp.extract_setting("world_rank")
         if sc.shear is not None:
-            sh = sc.shear
-            self.command(f"fix shear all shear/forcing c {float(sh.c)!r} nx {int(sh.nx)} "
-                         f"eps1 {float(sh.eps1)!r} eps2 {float(sh.eps2)!r}")
+            self.command(shear_fix_command(sc.shear, "shear"))
         self.command("fix nve all nve")
         if self.dim == 2:
             self.command("fix e2d all enforce2d")
@@ -162,19 +185,68 @@ class DynamicsRun:
         self.records.append(row)
         return row
 
-    def run(self, steps: int, chunk: int | None = None, progress=None):
+    def run(self, steps: int, chunk: int | None = None, progress=None, stop=None):
         """Advance ``steps`` steps in chunks (default ``dynamics.thermo_every``),
-        recording a thermo row after each; ``progress(n, row)`` after each chunk."""
+        recording a thermo row after each; ``progress(n, row)`` after each chunk;
+        ``stop()`` true ends the run after a chunk.  Raises :class:`DynamicsBlewUp`."""
         chunk = int(chunk or self.scene.dynamics.thermo_every)
         done = 0
         while done < steps:
             n = min(chunk, steps - done)
-            self.command(f"run {n} pre no post no")
+            try:
+                self.command(f"run {n} pre no post no")
+            except Exception as e:  # LAMMPS raises plain Exceptions
+                msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                if not any(k in msg for k in _UNSTABLE):
+                    raise
+                self.failed = True
+                raise DynamicsBlewUp(
+                    f"dynamics blew up between steps {self.step} and {self.step + n} (LAMMPS: "
+                    f"{msg.removeprefix('ERROR: ')}): the time step is too large for this "
+                    f"scene; lower dynamics.dt = {self.scene.dynamics.dt}") from None
             self.step += n
             done += n
             row = self.sample()
+            self.check(row, n)
             if progress is not None:
                 progress(n, row)
+            if stop is not None and stop():
+                break
+
+    def check(self, row, n):
+        """Blow-up tests of a thermo row (see the module docstring)."""
+        sc = self.scene
+        dy = sc.dynamics
+        vals = [row["pe"], row["ke"], row["etotal"], *row["momentum"]]
+        if not all(math.isfinite(v) for v in vals):
+            self.failed = True
+            raise DynamicsBlewUp(f"dynamics blew up by step {self.step} (non-finite energy or "
+                                 f"momentum): lower dynamics.dt = {dy.dt}")
+        H = row["etotal"]
+        if self._H is None:
+            H0 = self.records[0]["etotal"]
+            self._H = dict(H0=H0, low=H0, work=0.0, power=self.records[0].get("shear_power", 0.0))
+        h = self._H
+        if sc.shear is not None:
+            p = row.get("shear_power", 0.0)
+            # twice the trapezoid rule of |sum F.v| over the chunk
+            h["work"] += (abs(p) + abs(h["power"])) * n * dy.dt if math.isfinite(p) else math.inf
+            h["power"] = p
+            work = h["work"]
+        else:
+            work = 0.0
+        allow = dy.blowup_tol * abs(h["H0"]) + work
+        if self.noise:
+            allow += 2.0 * len(self.masses) * self.dim * sc.fluid.kT
+        if H - h["low"] > allow:
+            self.failed = True
+            raise DynamicsBlewUp(
+                f"dynamics heats up: H = F_h + kinetic energy rose from {h['low']:.6g} to {H:.6g} "
+                f"by step {self.step}, more than dynamics.blowup_tol = {dy.blowup_tol} of its "
+                f"initial value {h['H0']:.6g}{' plus the allowances for noise and forcing' if self.noise or sc.shear is not None else ''}, "
+                f"although friction only lowers it: the time step is too large for this scene; "
+                f"lower dynamics.dt = {dy.dt}")
+        h["low"] = min(h["low"], H)
 
     def state(self):
         """(masses, positions, velocities) now, in atom-ID order."""
@@ -206,36 +278,49 @@ class DynamicsResult:
     rank: int = 0  # MPI rank of this process (only rank 0 writes the summary)
 
 
-def write_summary(path, run: DynamicsRun, wall_time: float = 0.0):
-    """The HDF5 summary of a finished run (see the module docstring)."""
+def write_summary(path, run: DynamicsRun, wall_time: float = 0.0, status: str = "finished",
+                  message: str = ""):
+    """The HDF5 summary of a run (see the module docstring), written atomically.
+    After a blow-up (``run.failed``) there is no ``final`` group."""
     import h5py
 
     sc = run.scene
-    m, x, v = run.state()
+    final = None if run.failed else run.state()
     if run.rank != 0:
         return
     th = run.thermo()
-    with h5py.File(path, "w") as f:
-        f.attrs.update(scene=sc.source, name=sc.name, seed=int(sc.dynamics.seed),
-                       noise=bool(run.noise), kT=float(sc.fluid.kT), dt=float(sc.dynamics.dt),
-                       steps=int(run.step), initial=sc.dynamics.initial,
-                       shear=sc.shear is not None, units="lj", wall_time=float(wall_time),
-                       trajectory=str(Path(run.trajectory).name) if run.trajectory else "")
-        f.attrs.create("commands", data=run.commands, dtype=h5py.string_dtype())
-        g = f.create_group("thermo")
-        for k, a in th.items():
-            g.create_dataset(k, data=a)
-        g = f.create_group("final")
-        g.create_dataset("masses", data=m)
-        g.create_dataset("positions", data=x)
-        g.create_dataset("velocities", data=v)
-        g = f.create_group("initial")
-        g.create_dataset("masses", data=run.masses)
-        g.create_dataset("positions", data=run.positions0)
+    tmp = f"{path}.tmp"
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(scene=sc.source, name=sc.name, seed=int(sc.dynamics.seed),
+                           noise=bool(run.noise), kT=float(sc.fluid.kT), dt=float(sc.dynamics.dt),
+                           steps=int(run.step), initial=sc.dynamics.initial,
+                           shear=sc.shear is not None, units="lj", wall_time=float(wall_time),
+                           trajectory=str(Path(run.trajectory).name) if run.trajectory else "",
+                           status=status, message=message)
+            provenance.stamp(f.attrs, sc.source, {"dynamics.seed": int(sc.dynamics.seed)})
+            f.attrs.create("commands", data=run.commands, dtype=h5py.string_dtype())
+            g = f.create_group("thermo")
+            for k, a in th.items():
+                g.create_dataset(k, data=a)
+            if final is not None:
+                m, x, v = final
+                g = f.create_group("final")
+                g.create_dataset("masses", data=m)
+                g.create_dataset("positions", data=x)
+                g.create_dataset("velocities", data=v)
+            g = f.create_group("initial")
+            g.create_dataset("masses", data=run.masses)
+            g.create_dataset("positions", data=run.positions0)
+        Path(tmp).replace(path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def read_summary(path) -> dict:
-    """Contents of a summary file: attrs, thermo/*, final/*, initial/* as a dict."""
+    """Contents of a summary file: attrs, thermo/*, final/*, initial/* as a dict
+    (``final`` is empty after a blow-up)."""
     import h5py
 
     out = {}
@@ -247,37 +332,60 @@ def read_summary(path) -> dict:
                 v = [e.decode() if isinstance(e, bytes) else e for e in v]
             out.setdefault("attrs", {})[k] = v
         for grp in ("thermo", "final", "initial"):
-            out[grp] = {k: f[grp][k][()] for k in f[grp]}
+            out[grp] = {k: f[grp][k][()] for k in f[grp]} if grp in f else {}
     return out
 
 
 def run_dynamics(scene, outdir, steps: int | None = None, quiet: bool = False,
                  comm=None) -> DynamicsResult:
     """Run the dynamics of ``scene`` and write ``outdir/trajectory.lammpstrj`` and
-    ``outdir/summary.h5``.  ``steps`` overrides ``dynamics.steps``."""
-    from tqdm import tqdm
+    ``outdir/summary.h5``.  ``steps`` overrides ``dynamics.steps``.
 
+    Raises UserError (an output folder that is a file or cannot be made, steps < 1),
+    :class:`DynamicsBlewUp` (after writing the summary of the steps before) or
+    :class:`pyworkflow.errors.Interrupted` (SIGINT/SIGTERM, after writing the summary
+    of the steps done)."""
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    if outdir.exists() and not outdir.is_dir():
+        raise UserError(f"dynamics output folder {outdir} exists and is not a folder")
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"cannot make the dynamics output folder {outdir}: {e.strerror or e}") from None
+    if steps is not None and (isinstance(steps, bool) or int(steps) != steps):
+        raise UserError(f"steps must be an integer, got {steps!r}")
     steps = int(scene.dynamics.steps if steps is None else steps)
     if steps < 1:
-        raise ValueError(f"steps must be >= 1, got {steps}")
+        raise UserError(f"steps (--steps) must be >= 1, got {steps}")
     traj, summ = outdir / TRAJECTORY, outdir / SUMMARY
     t0 = time.time()
-    with DynamicsRun(scene, trajectory=traj, comm=comm) as run:
-        bar = tqdm(total=steps, unit="step", file=sys.stderr, desc=scene.name,
-                   disable=quiet or run.rank != 0, dynamic_ncols=True)
+    with SignalGuard(defer=True) as guard, DynamicsRun(scene, trajectory=traj, comm=comm) as run:
+        bar = progress.bar(steps, scene.name, quiet or run.rank != 0, unit="step")
 
-        def progress(n, row):
-            bar.update(n)
-            bar.set_postfix(pe=f"{row['pe']:.6g}", ke=f"{row['ke']:.3g}", refresh=False)
+        def prog(n, row):
+            if bar is not None:
+                bar.update(n)
+                bar.set_postfix(pe=f"{row['pe']:.6g}", ke=f"{row['ke']:.3g}", refresh=False)
 
+        status, err = "finished", None
         try:
-            run.run(steps, progress=progress)
+            run.run(steps, progress=prog, stop=lambda: guard.received is not None)
+        except DynamicsBlewUp as e:
+            status, err = "blew up", e
         finally:
-            bar.close()
+            if bar is not None:
+                bar.close()
+        if err is None and run.step < steps:
+            status = "interrupted"
         wall = time.time() - t0
-        write_summary(summ, run, wall)
+        write_summary(summ, run, wall, status, str(err) if err else "")
         th = run.thermo()
         rank = run.rank
+    if err is not None:
+        raise DynamicsBlewUp(f"{err}; the summary of the {run.step} steps before is in {summ}") from None
+    if status == "interrupted":
+        raise Interrupted(guard.received, f"interrupted by {Interrupted(guard.received).signame} "
+                                          f"at step {run.step} of {steps}: trajectory and summary "
+                                          f"of the steps done written to {outdir} (a dynamics "
+                                          f"run is not resumed; start it again for more steps)")
     return DynamicsResult(outdir, traj, summ, th, wall, rank)

@@ -1,15 +1,32 @@
-"""Endpoints of the path: uniform vapor (A) and a droplet (B) of the same mass.
+"""Endpoints of the path: uniform vapor (A) and a droplet (B) of the same mass, or,
+in a scene with a ``[shear]`` table, their sheared versions: the sheared vapor III and
+the sheared droplet IV of the seed's Fig. 5-6.
 
-Both start as continuous fields remapped to the Voronoi cells (seed step 1) and are
-relaxed with the downhill flow at fixed positions (explicit Euler in pseudo-time)
-until the remapped rate |b| falls below ``relax_tol`` times its initial value, so
-that both are critical points of this discretization (DESIGN.md §3 (v): the droplet
-comes from the flow, not from minimizing F_h over masses, which is ill-posed).
+Each endpoint kind is an :class:`Endpoint` (``KINDS``: "vapor", "droplet",
+"sheared-vapor", "sheared-droplet"); :func:`for_scene` picks the pair of a scene, so
+the driver never branches on the scene.  All start as continuous fields remapped to
+the Voronoi cells (seed step 1) and are relaxed with the downhill flow at fixed
+positions (explicit Euler in pseudo-time; with the forcing in the flow for shear
+scenes) until the remapped rate |b| falls below ``relax_tol`` times a reference rate,
+so that both are stationary points of this discretization (DESIGN.md §3 (v): the
+droplet comes from the flow, not from minimizing F_h over masses, which is ill-posed).
+
+* vapor: uniform density rho_mean, at rest;
+* droplet: a tanh droplet of radius :func:`droplet_radius` at the box centre, at rest;
+* sheared-vapor (III): uniform density, momentum m u(y) e_x with u the Stokes profile
+  of the forcing (:func:`pyworkflow.shear.stokes_profile`, viscosity eta(rho_mean));
+* sheared-droplet (IV): the tanh droplet centred at (X/2, Y/2[, Z/2]) (2Y = the y
+  length of the box), midway between the forced layers at y = 0 and y = Y where the
+  mean shear flow vanishes, with the same Stokes momentum.
+
+Units: lj (masses, momenta mass*length/time, lengths).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -45,16 +62,91 @@ def droplet_field(scene, radius=None, centre=None):
     return rho
 
 
+def droplet_centre(scene) -> np.ndarray:
+    """Centre of the droplet endpoint: the box centre, or (X/2, Y/2[, Z/2]) in a shear
+    scene (midway between the forced layers at y = 0 and y = Y = L_y/2, where the
+    mean shear flow of the forcing vanishes)."""
+    c = np.asarray(scene.box, dtype=float) / 2
+    if scene.shear is not None:
+        c[1] = scene.box[1] / 4
+    return c
+
+
 def initial_masses(scene, geometry, kind):
-    """Cell masses of endpoint ``kind`` ("vapor" or "droplet"), total = rho_mean * V."""
+    """Cell masses of endpoint ``kind`` ("vapor" or "droplet" and their sheared
+    versions), total = rho_mean * V."""
     fl = scene.fluid
-    if kind == "vapor":
+    base = kind.removeprefix("sheared-")
+    if base == "vapor":
         m = fl.rho_mean * geometry.volume
-    elif kind == "droplet":
-        m = geometry.sample(droplet_field(scene))
+    elif base == "droplet":
+        m = geometry.sample(droplet_field(scene, centre=droplet_centre(scene)))
     else:
-        raise ValueError(f"unknown endpoint {kind!r}")
+        raise ValueError(f"unknown endpoint kind {kind!r} (known: {', '.join(KINDS)})")
     return m * (fl.rho_mean * geometry.volume.sum() / m.sum())
+
+
+def eta_of(fluid, rho):
+    """eta(rho) of the pair style: linear between (rho_v, eta_v) and (rho_l, eta_l),
+    never below min(eta_v, eta_l) (viscosity)."""
+    ev, el = fluid.eta
+    e = ev + (el - ev) * (np.asarray(rho, dtype=float) - fluid.rho_v) / (fluid.rho_l - fluid.rho_v)
+    return np.maximum(e, min(ev, el))
+
+
+def stokes_momentum(scene, geometry, m):
+    """Momenta m_j u(y_j) e_x of the Stokes shear flow of the scene's forcing (uniform
+    density rho_mean, viscosity eta(rho_mean)), (N, d)."""
+    from . import shear as SH
+
+    sh, fl = scene.shear, scene.fluid
+    y = geometry.positions[:, 1]
+    u, _, _ = SH.stokes_profile(y, scene.box[0], scene.box[1], fl.rho_mean,
+                                float(eta_of(fl, fl.rho_mean)), sh.c, sh.nx, sh.eps1, sh.eps2)
+    P = np.zeros((len(m), scene.dimension))
+    P[:, 0] = m * u
+    return P
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One kind of endpoint: ``initial(scene, geometry) -> (m (N,), P (N, d))``."""
+
+    kind: str
+    description: str
+    initial: Callable
+
+
+def _at_rest(kind):
+    def init(scene, geometry):
+        m = initial_masses(scene, geometry, kind)
+        return m, np.zeros((len(m), scene.dimension))
+    return init
+
+
+def _sheared(kind):
+    def init(scene, geometry):
+        if scene.shear is None:
+            raise ValueError(f"endpoint kind {kind!r} needs a [shear] table")
+        m = initial_masses(scene, geometry, kind)
+        return m, stokes_momentum(scene, geometry, m)
+    return init
+
+
+KINDS = {
+    "vapor": Endpoint("vapor", "uniform vapor", _at_rest("vapor")),
+    "droplet": Endpoint("droplet", "droplet", _at_rest("droplet")),
+    "sheared-vapor": Endpoint("sheared-vapor", "sheared vapor (III)", _sheared("sheared-vapor")),
+    "sheared-droplet": Endpoint("sheared-droplet", "sheared droplet (IV)", _sheared("sheared-droplet")),
+}
+
+
+def for_scene(scene) -> tuple[Endpoint, Endpoint]:
+    """(A, B) of a scene: vapor -> droplet, or sheared vapor III -> sheared droplet IV
+    when the scene has a ``[shear]`` table."""
+    if scene.shear is not None:
+        return KINDS["sheared-vapor"], KINDS["sheared-droplet"]
+    return KINDS["vapor"], KINDS["droplet"]
 
 
 def patience(scene, dt) -> int:
@@ -134,6 +226,6 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     if best is None:  # stopped before the first window ended
         best = (r, M, PP, fr, it)
     r, M, PP, fr, itb = best
-    H = float(fr.free_energy[0] + flow.kinetic(M, PP)[0])
+    H = float(fr.potential[0] + flow.kinetic(M, PP)[0])
     return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, best_iteration=itb, H=H,
                              history=hist, converged=stop == "tolerance", stop=stop)

@@ -6,9 +6,20 @@ v = P/m straight into LAMMPS's per-atom arrays, runs one force evaluation
 (``run 1 pre no post no``: no neighbor rebuild, ghost positions and velocities
 forwarded, ghost masses forwarded by the pair style) and reads back
 
-* ``fc``: conservative force F^C = -dF_h/dr, (N, d), energy/length;
+* ``fc``: conservative force F^C = -dF_h/dr, (N, d), energy/length, plus the
+  external force F^ext of ``fix shear/forcing`` when the engine carries the forcing;
 * ``ff``: friction force -R v (no noise), (N, d), energy/length;
-* ``free_energy``: F_h (energy), and optionally ``mu`` = dF_h/dm (energy/mass).
+* ``free_energy``: F_h (energy), and optionally ``mu`` = dF_h/dm (energy/mass), plus
+  phi(r_k) with the forcing;
+* ``external``: the forcing energy sum_k m_k phi(r_k) (energy; zero without it) and
+  ``fext`` its force (N, d).
+
+The forcing (a scene's ``[shear]`` table, seed eq. 17) is carried when, and only when,
+``forcing`` is given: the LAMMPS instance then has ``fix sphk_shear all shear/forcing``
+and the engine reads the fix's per-atom array (phi, F) after each evaluation.  This is
+the seed's recipe "add the extra potential to the Hamiltonian": H = F_h + sum m phi +
+sum |P|^2/2m, F^C -> F^C + F^ext in both flows (DESIGN.md §4).  ``commands`` lists the
+LAMMPS commands the engine issued after the particle system was built.
 
 :meth:`FixedEngine.evaluate_images` maps this over a stack of images; an
 implementation that splits images over MPI ranks (one LAMMPS instance per group)
@@ -24,15 +35,32 @@ import numpy as np
 
 from .lmpsession import PairSettings, ParticleSystem
 
+SHEAR_FIX = "sphk_shear"
+
 
 @dataclass
 class ImageForces:
-    """Forces of K images: fc, ff (K, N, d); free_energy (K,); mu (K, N) or None."""
+    """Forces of K images: fc (F^C [+ F^ext]), ff (-R v) (K, N, d); free_energy F_h (K,);
+    mu (K, N) or None; external sum m phi (K,) and fext (K, N, d), or None without
+    forcing.  Energies in energy units, forces energy/length."""
 
     fc: np.ndarray
     ff: np.ndarray
     free_energy: np.ndarray
     mu: np.ndarray
+    external: np.ndarray | None = None
+    fext: np.ndarray | None = None
+
+    @property
+    def potential(self) -> np.ndarray:
+        """F_h + sum m phi (K,): the potential part of H."""
+        return self.free_energy if self.external is None else self.free_energy + self.external
+
+
+def shear_fix_command(shear, fix_id: str = SHEAR_FIX) -> str:
+    """The ``fix shear/forcing`` line of a scene's ``[shear]`` table."""
+    return (f"fix {fix_id} all shear/forcing c {float(shear.c)!r} nx {int(shear.nx)} "
+            f"eps1 {float(shear.eps1)!r} eps2 {float(shear.eps2)!r}")
 
 
 def pair_settings(scene, friction=True, noise=False, split=True, extra=""):
@@ -55,11 +83,13 @@ def pair_settings(scene, friction=True, noise=False, split=True, extra=""):
 class FixedEngine:
     """One LAMMPS instance with particles at fixed ``positions`` in ``box``.
 
-    ``pair`` is a :class:`PairSettings` with ``split=True``.  Runs on one MPI rank
-    (the communicator ``comm``, default COMM_SELF when mpi4py is imported).
+    ``pair`` is a :class:`PairSettings` with ``split=True``.  ``forcing``: a
+    :class:`pyworkflow.scene.Shear` (the fix's c, nx, eps1, eps2) or None (no fix).
+    Runs on one MPI rank (the communicator ``comm``, default COMM_SELF when mpi4py is
+    imported).
     """
 
-    def __init__(self, box, positions, pair: PairSettings, masses=None, comm=None):
+    def __init__(self, box, positions, pair: PairSettings, masses=None, comm=None, forcing=None):
         if not pair.split:
             raise ValueError("FixedEngine needs PairSettings(split=True)")
         n, d = np.shape(positions)
@@ -73,13 +103,14 @@ class FixedEngine:
                 comm = None
         self.sys = ParticleSystem(box, positions, m0, pair, comm=comm, sort=False)
         self.n, self.dim = n, d
-        self.sys.lmp.commands_string(
-            """
-            thermo_style custom step pe
-            thermo_modify norm no
-            thermo 1000000000
-            """
-        )
+        self.forcing = forcing
+        self.commands = []
+        cmds = ["thermo_style custom step pe", "thermo_modify norm no", "thermo 1000000000"]
+        if forcing is not None:
+            cmds.insert(0, shear_fix_command(forcing))
+        for c in cmds:
+            self.commands.append(c)
+            self.sys.lmp.command(c)
         self.sys.evaluate()  # builds neighbor lists and ghosts once
         lmp = self.sys.lmp
         if lmp.extract_setting("world_size") != 1:
@@ -98,37 +129,58 @@ class FixedEngine:
         if self._cached is None:
             np_ = self.sys.lmp.numpy
             n = self.n
-            self._cached = (np_.extract_atom("rmass")[:n], np_.extract_atom("v")[:n],
-                            np_.extract_atom("d2_sphk_fc")[:n], np_.extract_atom("d2_sphk_ff")[:n],
-                            np_.extract_atom("d_sphk_mu")[:n])
+            views = [np_.extract_atom("rmass")[:n], np_.extract_atom("v")[:n],
+                     np_.extract_atom("d2_sphk_fc")[:n], np_.extract_atom("d2_sphk_ff")[:n],
+                     np_.extract_atom("d_sphk_mu")[:n], None]
+            if self.forcing is not None:
+                import lammps
+
+                views[-1] = np_.extract_fix(SHEAR_FIX, lammps.LMP_STYLE_ATOM,
+                                            lammps.LMP_TYPE_ARRAY)[:n]
+            self._cached = tuple(views)
         return self._cached
 
     def _run(self, m, P):
-        rmass, v, fc, ff, mu = self._views()
+        """One evaluation; returns views (fc, ff, mu, ext) and (F_h, sum m phi).
+        ``ext`` is the fix's per-atom array (phi, Fx, Fy, Fz) or None."""
+        rmass, v, fc, ff, mu, ext = self._views()
         rmass[:] = m
         np.divide(P, m[:, None], out=v[:, : self.dim])
         t = time.perf_counter()
         self.sys.lmp.command("run 1 pre no post no")
         self.lammps_time += time.perf_counter() - t
         self.calls += 1
-        return fc, ff, mu, float(self.sys.lmp.get_thermo("pe"))
+        fe = float(self.sys.lmp.get_thermo("pe"))
+        eext = float(self.sys.lmp.extract_fix(SHEAR_FIX, 0, 0)) if ext is not None else 0.0
+        return fc, ff, mu, ext, fe, eext
 
     def evaluate(self, m, P):
-        """Forces of one image; m (N,), P (N, d).  Returns copies (fc, ff, F_h, mu)."""
-        fc, ff, mu, fe = self._run(m, P)
-        return fc[:, : self.dim].copy(), ff[:, : self.dim].copy(), fe, mu.copy()
+        """Forces of one image; m (N,), P (N, d).  Returns copies (fc, ff, U, mu) with
+        fc = F^C (+ F^ext), U = F_h (+ sum m phi), mu = dU/dm."""
+        fr = self.evaluate_images(np.asarray(m)[None], np.asarray(P)[None], want_mu=True)
+        return fr.fc[0], fr.ff[0], float(fr.potential[0]), fr.mu[0]
 
     def evaluate_images(self, M, P, want_mu=False) -> ImageForces:
         """Forces of K images; M (K, N), P (K, N, d).  ``mu`` only if ``want_mu``."""
         K, d = len(M), self.dim
+        forced = self.forcing is not None
         out = ImageForces(np.empty((K, self.n, d)), np.empty((K, self.n, d)), np.empty(K),
-                          np.empty((K, self.n)) if want_mu else None)
+                          np.empty((K, self.n)) if want_mu else None,
+                          np.empty(K) if forced else None,
+                          np.empty((K, self.n, d)) if forced else None)
         for k in range(K):
-            fc, ff, mu, out.free_energy[k] = self._run(M[k], P[k])
-            out.fc[k] = fc[:, :d]
+            fc, ff, mu, ext, out.free_energy[k], e = self._run(M[k], P[k])
             out.ff[k] = ff[:, :d]
-            if want_mu:
-                out.mu[k] = mu
+            if forced:
+                out.external[k] = e
+                out.fext[k] = ext[:, 1 : 1 + d]
+                np.add(fc[:, :d], out.fext[k], out=out.fc[k])
+                if want_mu:
+                    np.add(mu, ext[:, 0], out=out.mu[k])
+            else:
+                out.fc[k] = fc[:, :d]
+                if want_mu:
+                    out.mu[k] = mu
         return out
 
     def close(self):

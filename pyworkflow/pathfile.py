@@ -6,25 +6,35 @@ Layout (K images, N particles, d dimensions, I iterations):
   ``converged`` (bool), ``scene`` (the TOML text), and also ``iteration``,
   ``saddle_index``, ``residual`` (relative normal residual), ``residual_ref``,
   ``residual_A``, ``residual_B`` (endpoint residuals), ``method``, ``climbing``
-  (whether the climbing image is on), ``version``;
-* ``images/energy`` H, ``images/free_energy`` F_h, ``images/kinetic`` sum P^2/2m
-  (energy), ``images/vmax`` max |v_I| on the quadrature grid (length/time): (K,);
+  (whether the climbing image is on), ``version``, ``phase`` ("relaxed", "string" or
+  "final"), and the provenance attributes of :mod:`pyworkflow.provenance`
+  (``pyworkflow_version``, ``git_revision``, ``git_dirty``, ``lammps_version``,
+  ``numpy_version``, ``scipy_version``, ``h5py_version``, ``mpi4py_version``,
+  ``python_version``, ``platform``, ``command_line``, ``scene_sha256``, ``seeds``,
+  ``created``);
+* ``images/energy`` H, ``images/free_energy`` F_h, ``images/external`` the forcing
+  energy sum m phi of ``fix shear/forcing`` (shear scenes; zeros otherwise),
+  ``images/kinetic`` sum P^2/2m (energy), H = F_h + external + kinetic;
+  ``images/vmax`` max |v_I| on the quadrature grid (length/time): (K,);
 * ``images/mass`` (K, N) mass; ``images/momentum`` (K, N, d) mass*length/time;
 * ``particles/positions`` (N, d) length;
 * ``history/residual``, ``history/barrier``, ``history/wall_time`` (s): (I,).
 
-A checkpoint is the same file with ``converged = False``; ``--resume`` reads it back.
+A checkpoint is the same file with ``converged = False``; ``--resume`` reads it back
+(:func:`read_checked`: one-line errors for a missing, truncated or foreign file).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 from dataclasses import dataclass, field
 
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, provenance
+from .errors import PathFileError
 
 
 @dataclass
@@ -34,6 +44,7 @@ class PathState:
     positions: np.ndarray  # (N, d)
     energy: np.ndarray = None
     free_energy: np.ndarray = None
+    external: np.ndarray = None  # (K,) forcing energy sum m phi (zeros without [shear])
     kinetic: np.ndarray = None
     vmax: np.ndarray = None
     iteration: int = 0
@@ -48,11 +59,24 @@ class PathState:
     climbing: bool = False
     scene: str = ""
     history: dict = field(default_factory=lambda: {"residual": [], "barrier": [], "wall_time": []})
+    phase: str = ""  # attribute "phase": "relaxed" (endpoints relaxed, string not iterated
+    # yet), "string" (a checkpoint of the iteration), "final" (the result); see read_checked
 
 
 def write(path, st: PathState):
-    """Write atomically (temporary file, then rename): a crash never leaves half a file."""
+    """Write atomically (temporary file, then rename): a crash never leaves half a file,
+    and a failed write (full disk, interrupt) removes its temporary file."""
     tmp = f"{path}.tmp"
+    try:
+        _write_file(tmp, st)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def _write_file(tmp, st: PathState):
     with h5py.File(tmp, "w") as f:
         f.attrs["barrier"] = st.barrier
         f.attrs["converged"] = bool(st.converged)
@@ -64,8 +88,13 @@ def write(path, st: PathState):
         f.attrs["method"] = st.method
         f.attrs["climbing"] = bool(st.climbing)
         f.attrs["version"] = __version__
+        if st.phase:
+            f.attrs["phase"] = st.phase
+        provenance.stamp(f.attrs, st.scene)
         g = f.create_group("images")
-        for k in ("energy", "free_energy", "kinetic", "vmax"):
+        if st.external is None:
+            st.external = np.zeros(len(st.mass))
+        for k in ("energy", "free_energy", "external", "kinetic", "vmax"):
             g[k] = np.asarray(getattr(st, k), dtype=float)
         g["mass"] = st.mass
         g["momentum"] = st.momentum
@@ -73,7 +102,6 @@ def write(path, st: PathState):
         h = f.create_group("history")
         for k in ("residual", "barrier", "wall_time"):
             h[k] = np.asarray(st.history[k], dtype=float)
-    os.replace(tmp, path)
 
 
 def read(path) -> PathState:
@@ -86,6 +114,7 @@ def read(path) -> PathState:
             positions=f["particles/positions"][...],
             energy=g["energy"][...],
             free_energy=g["free_energy"][...],
+            external=g["external"][...] if "external" in g else np.zeros(len(g["mass"])),
             kinetic=g["kinetic"][...],
             vmax=g["vmax"][...],
             iteration=int(a.get("iteration", 0)),
@@ -101,4 +130,45 @@ def read(path) -> PathState:
             scene=str(a["scene"]),
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
         )
+    return st
+
+
+def is_path_file(path) -> bool:
+    """True when ``path`` is an HDF5 file with the path-file layout (or a checkpoint)."""
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            return "scene" in f.attrs and "images" in f
+    except (OSError, ValueError):
+        return False
+
+
+def read_checked(path) -> PathState:
+    """:func:`read` with one-line errors: a missing, unreadable, truncated or foreign
+    file raises :class:`pyworkflow.errors.PathFileError` (a UserError).  The returned
+    state also carries the ``phase`` attribute ("" for files older than it)."""
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise PathFileError(f"path file not found: {p}")
+    if os.path.isdir(p):
+        raise PathFileError(f"{p} is a directory, not a path file")
+    try:
+        ok = h5py.is_hdf5(p)
+    except OSError as e:
+        raise PathFileError(f"cannot read {p}: {e.strerror or e}") from None
+    if not ok:
+        raise PathFileError(f"{p} is not an HDF5 path file (truncated, or not written by "
+                            f"pyworkflow)")
+    try:
+        st = read(p)
+        with h5py.File(p, "r") as f:
+            st.phase = str(f.attrs.get("phase", ""))
+    except (OSError, KeyError, ValueError, TypeError) as e:
+        raise PathFileError(f"{p} is not a readable path file (truncated, or not written by "
+                            f"pyworkflow): {type(e).__name__}: {e}") from None
+    K = len(st.mass)
+    if st.mass.ndim != 2 or st.momentum.shape[:2] != st.mass.shape or K < 2:
+        raise PathFileError(f"{p}: images/mass {st.mass.shape} and images/momentum "
+                            f"{st.momentum.shape} do not form a path")
     return st

@@ -10,7 +10,14 @@
 * ``<stem>_profile.png`` (seed Fig. 4): H - H_A and max|v_I| against image index, with
   the transition state and the barrier.
 * ``<stem>_history.png``: relative normal residual (log scale) and barrier against
-  iteration.
+  iteration;
+* shear scenes (a ``[shear]`` table) also get ``<stem>_shear_states.png`` (seed Fig. 5):
+  the sheared vapor III (density, velocity arrows), its row-averaged u_x(y) against the
+  continuum Stokes solution of the forcing and the lattice Stokes solution of the pair
+  friction (:mod:`pyworkflow.shear`), and the sheared droplet IV with its shape
+  (aspect ratio, tilt; :mod:`pyworkflow.shapes`).  The snapshot figure is then the
+  Fig. 6 analogue (endpoints named III and IV), and "barrier" is H_TS - H_III with
+  H = F_h + sum m phi + kinetic energy: a quasi-energy of a driven system.
 
 Fields are interpolated from the stored masses and momenta with the scene's kernel
 (2D: on the quadrature grid of :class:`pyworkflow.remap.Geometry`, the grid on which
@@ -150,6 +157,13 @@ def _title(sc: S.Scene, st: PF.PathState, what: str, tol) -> str:
             f"{_status(st, tol)}  ({UNITS_NOTE})")
 
 
+def _end_names(sc: S.Scene):
+    """Labels of the endpoints: A (vapor), B (droplet), or III / IV in a shear scene."""
+    if sc.shear is not None:
+        return "A = III (sheared vapor)", "B = IV (sheared droplet)"
+    return "A (vapor)", "B (droplet)"
+
+
 def _letters(n):
     return [chr(ord("a") + i) if i < 26 else str(i) for i in range(n)]
 
@@ -215,7 +229,7 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
             quiv = ax.quiver(qx, qy, vs[..., 0], vs[..., 1], angles="xy", scale_units="xy",
                              scale=scale, color=ARROW, width=0.007, headwidth=3.5, headlength=4,
                              headaxislength=3.5, minlength=0.0, pivot="middle")
-        name = "A (vapor)" if i == 0 else "B (droplet)" if i == k - 1 else ""
+        name = _end_names(sc)[0] if i == 0 else _end_names(sc)[1] if i == k - 1 else ""
         ts = i == s
         head = f"({lab[j]}) image {i}"
         if ts:
@@ -292,7 +306,8 @@ def fig_profile(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
         ax1.annotate(lab[j], (i, dh[i]), textcoords="offset points", xytext=(7, 7), ha="center",
                      fontsize=9, fontweight="bold", color=TS_COLOR if i == s else "0.25")
     bar = float(st.barrier)
-    btxt = (f"barrier  H_TS − H_A = {_fmt(bar)} {U_E}\n"
+    what = " (quasi-energy, driven)" if sc.shear is not None else ""
+    btxt = (f"barrier  H_TS − H_A = {_fmt(bar)} {U_E}{what}\n"
             f"transition state: image {s}" + (" (an endpoint!)" if s in (0, k - 1) else ""))
     btxt += f"\nH_B − H_A = {_fmt(dh[-1])} {U_E}"
     ax1.text(0.98, 0.96, btxt, transform=ax1.transAxes, ha="right", va="top", fontsize=9,
@@ -310,7 +325,8 @@ def fig_profile(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
     for ax in (ax1, ax2):
         ax.axvline(s, color=TS_COLOR, lw=0.8, ls=":", alpha=0.7)
     ax2.set_ylabel(f"max|v_I| [{U_VEL}]")
-    ax2.set_xlabel("image index (A = 0, B = %d)" % (k - 1))
+    ax2.set_xlabel(("image index (A = III = 0, B = IV = %d)" if sc.shear is not None
+                    else "image index (A = 0, B = %d)") % (k - 1))
     ax2.set_ylim(bottom=0)
     ax2.legend(loc="upper right", fontsize=9)
     ax2.grid(alpha=0.3)
@@ -363,6 +379,99 @@ def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
     return _savefig(fig, out)
 
 
+# -- figure 4 (shear scenes): the steady states III and IV, seed Fig. 5 -----------------
+
+def fig_shear_states(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) -> str:
+    """III (density + arrows), u_x(y) of III against Stokes, IV (density + arrows)."""
+    from . import shear as SH
+    from .endpoints import eta_of
+    from .shapes import image_shape
+
+    k = len(st.mass)
+    x = np.asarray(st.positions)
+    fl, sh, pa = sc.fluid, sc.shear, sc.particles
+    fields = [plane.fields(st.mass[i], st.momentum[i]) for i in (0, k - 1)]
+    rmin = min(float(r.min()) for r, _ in fields)
+    rmax = max(float(r.max()) for r, _ in fields)
+    vtop = max(float(np.sqrt((v * v).sum(-1)).max()) for _, v in fields)
+    nx, ny = plane.shape
+    x0, x1, y0, y1 = plane.extent
+    hx, hy = (x1 - x0) / nx, (y1 - y0) / ny
+    xs = x0 + (np.arange(nx) + 0.5) * hx
+    ys = y0 + (np.arange(ny) + 0.5) * hy
+    stride = max(1, int(round(max(nx, ny) / 18)))
+    off = stride // 2
+    qx, qy = np.meshgrid(xs[off::stride], ys[off::stride], indexing="ij")
+    scale = vtop / (1.3 * stride * min(hx, hy)) if vtop > 0 else 1.0
+    aspect = min(max((y1 - y0) / (x1 - x0), 0.3), 3.0)
+    fig = Figure(figsize=(12.0, 3.6 * aspect + 1.6), layout="constrained")
+    axs = fig.subplots(1, 3, width_ratios=[1, 1.1, 1])
+    rmid = 0.5 * (fl.rho_v + fl.rho_l)
+    im = quiv = None
+    geo = plane.geometry
+    for ax, i, (rho, v), name in ((axs[0], 0, fields[0], "III (sheared vapor, A)"),
+                                 (axs[2], k - 1, fields[1], "IV (sheared droplet, B)")):
+        im = ax.imshow(rho.T, origin="lower", extent=plane.extent, vmin=rmin, vmax=rmax,
+                       cmap=CMAP, interpolation="bilinear")
+        if rho.min() < rmid < rho.max():
+            ax.contour(xs, ys, rho.T, levels=[rmid], colors="k", linewidths=0.8, linestyles="--")
+        vs = v[off::stride, off::stride]
+        quiv = ax.quiver(qx, qy, vs[..., 0], vs[..., 1], angles="xy", scale_units="xy", scale=scale,
+                         color=ARROW, width=0.007, headwidth=3.5, headlength=4, headaxislength=3.5,
+                         minlength=0.0, pivot="middle")
+        title = f"{name}\nH−H_III = {_fmt(_rel_energy(st)[i])}, max|v_I| = {_fmt(float(st.vmax[i]))}"
+        if i == k - 1 and geo is not None:
+            shp = image_shape(geo, st.mass[i], rmid)
+            if shp.found:
+                title += f"\naspect {shp.aspect:.3f}, tilt {shp.tilt:.1f}°, R_eq {shp.radius:.3g}"
+        ax.set_title(title, fontsize=9)
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"x [{U_LEN}]", fontsize=9)
+        ax.tick_params(labelsize=8)
+    axs[0].set_ylabel(f"y [{U_LEN}]", fontsize=9)
+    cb = fig.colorbar(im, ax=[axs[0], axs[2]], shrink=0.85, pad=0.02, location="bottom")
+    cb.set_label(f"density ρ_I [mass/{U_LEN}²]")
+    if quiv is not None and vtop > 0:
+        vkey = _nice(vtop)
+        axs[0].quiverkey(quiv, 0.55, -0.11, vkey, f"arrow key: {vkey:g} {U_VEL}", coordinates="axes",
+                         labelpos="E", color=ARROW, fontproperties={"size": 8})
+    ax = axs[1]
+    yr, px = SH.row_average(st.momentum[0][:, 0], x, pa.spacing) if pa.lattice == "square" else (None, None)
+    yy = np.linspace(0.0, sc.box[1], 400)
+    eta = float(eta_of(fl, fl.rho_mean))
+    uc, srate, F0 = SH.stokes_profile(yy, sc.box[0], sc.box[1], fl.rho_mean, eta, sh.c, sh.nx,
+                                      sh.eps1, sh.eps2)
+    ax.plot(uc, yy, "-", color="0.3", lw=1.3, label=f"continuum Stokes (η = {eta:g})")
+    note = ""
+    if yr is not None:
+        _, mm = SH.row_average(st.mass[0], x, pa.spacing)
+        u = px / mm
+        if sc.dimension == 2:
+            yl, ul = SH.lattice_stokes_profile(sc, x)
+            ax.plot(ul, yl, "--", color="C2", lw=1.3, label="lattice Stokes (pair friction)")
+            err = np.abs(u - ul).max() / np.abs(ul).max()
+            note = f"III vs lattice Stokes: {100 * err:.2g} % of max|u|"
+        ax.plot(u, yr, "o", color=ARROW, ms=3.5, label="III: Σ P_x / Σ m per lattice row")
+    else:
+        v = plane.fields(st.mass[0], st.momentum[0])[1]
+        ax.plot(v[..., 0].mean(axis=0), ys, "o", color=ARROW, ms=3, label="III: ⟨v_x⟩_x")
+    ax.axvline(0.0, color="0.7", lw=0.8)
+    ax.set_xlabel(f"u_x [{U_VEL}]", fontsize=9)
+    ax.set_ylabel(f"y [{U_LEN}]", fontsize=9)
+    ax.set_ylim(0, sc.box[1])
+    ax.legend(fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"x-averaged velocity of III\nshear rate s = F0/(2η) = {srate:.3g} /time; {note}",
+                 fontsize=9)
+    ax.tick_params(labelsize=8)
+    fig.suptitle(f"{sc.name}: steady states with the forcing c = {sh.c:g}, nx = {sh.nx}, "
+                 f"ε1 = {sh.eps1:g}, ε2 = {sh.eps2:g} (fix shear/forcing, seed Fig. 5); "
+                 f"{_status(st, tol)}  ({UNITS_NOTE})", fontsize=10)
+    return _savefig(fig, out)
+
+
 # -- entry point ---------------------------------------------------------------------
 
 def report(pathfile, outdir=None) -> list[str]:
@@ -388,8 +497,11 @@ def report(pathfile, outdir=None) -> list[str]:
     tol = float(sc.path.tol)
     stem = p.stem
     plane = build_plane(sc, st.positions)
-    return [
+    files = [
         fig_snapshots(st, sc, plane, out / f"{stem}_snapshots.png", tol),
         fig_profile(st, sc, out / f"{stem}_profile.png", tol),
         fig_history(st, sc, out / f"{stem}_history.png", tol),
     ]
+    if sc.shear is not None and sc.dimension == 2:
+        files.append(fig_shear_states(st, sc, plane, out / f"{stem}_shear_states.png", tol))
+    return files

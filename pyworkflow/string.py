@@ -37,26 +37,29 @@ from .flow import Flow
 @dataclass
 class StringStep:
     residual: float  # absolute max normal residual
-    H: np.ndarray  # (K,) energies
-    F: np.ndarray  # (K,) free energies
+    H: np.ndarray  # (K,) energies H = F_h + Phi + kinetic
+    F: np.ndarray  # (K,) free energies F_h
     saddle: int  # index of the highest image
     climbing: bool
+    Phi: np.ndarray | None = None  # (K,) forcing energies sum m phi (shear scenes), else None
 
 
 class PathString:
     """A string of images and its iteration.
 
-    M (K, N) masses, P (K, N, d) momenta, endpoints included; ``HA``, ``HB`` and
-    ``FA``, ``FB``: endpoint energies (fixed).
+    M (K, N) masses, P (K, N, d) momenta, endpoints included; ``FA``, ``FB``: endpoint
+    free energies F_h (fixed), ``PhiA``, ``PhiB``: their forcing energies sum m phi
+    (shear scenes; None without forcing).
     """
 
-    def __init__(self, flow: Flow, M, P, settings, FA, FB):
+    def __init__(self, flow: Flow, M, P, settings, FA, FB, PhiA=None, PhiB=None):
         self.flow = flow
         self.M = np.array(M, dtype=float)
         self.P = np.array(P, dtype=float)
         self.s = settings
         self.K = len(self.M)
         self.F_end = (float(FA), float(FB))
+        self.Phi_end = None if PhiA is None else (float(PhiA), float(PhiB))
         self.iteration = 0
         self.last: StringStep | None = None
         self.climbing = False  # switched on by the driver (see PathSettings.climb_*)
@@ -117,11 +120,20 @@ class PathString:
 
     # -- one iteration ---------------------------------------------------------
     def energies(self, fr):
+        """(H, F_h, Phi) of all K images from the interior forces ``fr``; Phi (the
+        forcing energy) is None without forcing.  H = F_h + Phi + sum |P|^2/2m."""
         F = np.concatenate([[self.F_end[0]], fr.free_energy, [self.F_end[1]]])
-        return F + self.flow.kinetic(self.M, self.P), F
+        H = F + self.flow.kinetic(self.M, self.P)
+        Phi = None
+        if fr.external is not None:
+            if self.Phi_end is None:
+                raise ValueError("forced images but no forcing energy of the endpoints")
+            Phi = np.concatenate([[self.Phi_end[0]], fr.external, [self.Phi_end[1]]])
+            H = H + Phi
+        return H, F, Phi
 
     def evaluate(self):
-        """Forces and energies of the interior images; returns (fr, H (K,), F (K,))."""
+        """Forces and energies of the interior images; returns (fr, H, F, Phi), (K,)."""
         fr = self.flow.forces(self.M[1:-1], self.P[1:-1])
         return (fr,) + self.energies(fr)
 
@@ -129,7 +141,7 @@ class PathString:
         fl = self.flow
         inner = slice(1, self.K - 1)
         fr, *parts = fl.evaluate(self.M[inner], self.P[inner])
-        H, F = self.energies(fr)
+        H, F, Phi = self.energies(fr)
         ks = int(np.argmax(H[inner])) + 1
         sign = np.where(np.arange(1, self.K - 1) < ks, -1.0, 1.0)
         bm, bP = fl.combine(*parts, sign)
@@ -153,7 +165,7 @@ class PathString:
         self.P[inner] += dt * uP
         self.reparametrize(fixed=ks if climbing else None)
         self.iteration += 1
-        self.last = StringStep(float(res.max()), H, F, ks, climbing)
+        self.last = StringStep(float(res.max()), H, F, ks, climbing, Phi)
         return self.last
 
 

@@ -1,0 +1,155 @@
+"""Blow-ups are detected everywhere and end with exit 3 and a message naming the time
+step to lower, never with exit 0 and valid-looking files: the dynamics (heating with
+friction only, LAMMPS losing atoms), the endpoint relaxation, the string iteration;
+an endpoint B that dissolves is exit 1 naming the key.
+
+Dynamics scene: 20 x 20 box, 1,600 particles, eta = 1, the small scene's fluid.
+Measured (study in the issue-7 notes): sampled every 0.5 time units, H = F_h + kinetic
+decreases monotonically for dt <= 0.1; at dt = 0.105-0.11 it rises from 30 to
+thousands without LAMMPS noticing (exit 0 before); from dt = 0.115 LAMMPS loses
+atoms.  The heating criterion (a rise of 1 % of H0 above the running minimum,
+``dynamics.blowup_tol``) is far above the integration error of a stable run and far
+below what an unstable one does within a few samples.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from pyworkflow import cli, dynamics
+from pyworkflow import scene as S
+
+DYN = """
+name = "blowup"
+dimension = 2
+box = [20.0, 20.0]
+[fluid]
+A = 0.5
+rho_v = 1.0
+rho_l = 3.0
+kappa = 1.0
+rho_mean = 1.23
+eta = [1.0, 1.0]
+[particles]
+spacing = 0.5
+sigma = 0.6
+[path]
+images = 5
+[dynamics]
+steps = {steps}
+dt = {dt}
+thermo_every = {every}
+dump_every = 1000
+"""
+
+TINY = """
+name = "blowup-path"
+dimension = 2
+box = [12.0, 12.0]
+[fluid]
+A = 0.5
+rho_v = 1.0
+rho_l = 3.0
+kappa = 1.0
+rho_mean = 1.3
+eta = [3.0, 3.0]
+[particles]
+spacing = 0.5
+sigma = {sigma}
+[path]
+images = 8
+dt = {dt}
+relax_dt = 0.1
+relax_max_iter = {relax}
+relax_patience = 1000
+max_iter = 200
+checkpoint_every = 1
+{extra}
+"""
+
+
+def run_cli(argv, capsys):
+    rc = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return rc, err.strip().splitlines()[-1] if err.strip() else ""
+
+
+@pytest.mark.parametrize("dt,every,what", [(0.11, 5, "heats up"), (0.4, 100, "Lost atoms")])
+def test_dynamics_blowup_is_exit_3_naming_dynamics_dt(tmp_path, capsys, dt, every, what):
+    """A time step a bit too large heats the droplet up (before: exit 0 and valid
+    files), a much larger one loses atoms (before: a LAMMPS traceback).  Both: exit 3,
+    the message names dynamics.dt, summary.h5 says status "blew up" with the thermo
+    rows before and no final state."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(DYN.format(steps=400, dt=dt, every=every))
+    out = tmp_path / "out"
+    rc, last = run_cli(["dynamics", sc, "-o", out], capsys)
+    assert rc == 3, last
+    assert what in last and f"dynamics.dt = {dt}" in last, last
+    summ = dynamics.read_summary(out / "summary.h5")
+    assert summ["attrs"]["status"] == "blew up" and summ["final"] == {}
+    assert what in summ["attrs"]["message"]
+
+
+def test_stable_dynamics_is_not_flagged(tmp_path, capsys):
+    """dt = 0.05 on the same scene: exit 0, status "finished" (H only decreases)."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(DYN.format(steps=200, dt=0.05, every=5))
+    rc, last = run_cli(["dynamics", sc, "-o", tmp_path / "out", "--quiet"], capsys)
+    assert rc == 0, last
+    summ = dynamics.read_summary(tmp_path / "out" / "summary.h5")
+    assert summ["attrs"]["status"] == "finished" and summ["final"]["masses"].shape == (1600,)
+
+
+def test_heating_check_in_the_library():
+    """DynamicsRun.run raises DynamicsBlewUp itself (not only the command line)."""
+    sc = S.parse(DYN.format(steps=400, dt=0.11, every=5))
+    with dynamics.DynamicsRun(sc) as run:
+        with pytest.raises(dynamics.DynamicsBlewUp, match="dynamics.dt"):
+            run.run(400)
+        assert run.failed
+
+
+def test_endpoint_relaxation_blowup_is_exit_3(tmp_path, capsys):
+    """sigma = 0.8 spacing is a valid discretization but stiffer: the relaxation at
+    relax_dt = 0.1 produces a non-positive mass -> exit 3 naming path.relax_dt, and no
+    path file pretends to be a result."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(TINY.format(sigma=0.4, dt=0.1, relax=400, extra=""))
+    out = tmp_path / "p.h5"
+    rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
+    assert rc == 3 and "path.relax_dt" in last, last
+    assert not out.exists()
+
+
+def test_string_blowup_is_exit_3_and_keeps_the_relaxed_checkpoint(tmp_path, capsys):
+    """path.dt = 0.6 (6 x the scene's): the string blows up within a few iterations;
+    exit 3 naming path.dt; the file holds the last good state (finite, positive
+    masses, not converged)."""
+    from pyworkflow import pathfile
+    import numpy as np
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(TINY.format(sigma=0.6, dt=0.6, relax=400, extra=""))
+    out = tmp_path / "p.h5"
+    rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
+    assert rc == 3 and "path.dt = 0.6" in last, last
+    kept = pathfile.read_checked(out)
+    assert not kept.converged and np.all(np.isfinite(kept.mass)) and np.all(kept.mass > 0)
+    assert kept.phase in ("relaxed", "string")
+
+
+def test_dissolved_droplet_is_exit_1(tmp_path, capsys):
+    """droplet_radius = 0.8 in the 12 x 12 box passes the classical-nucleation check
+    (critical radius ~1.0 there, refused below 0.8 of it) but the droplet dissolves
+    during the relaxation (densest cell 1.30, measured): exit 1 naming the key, instead
+    of a barrier of 1e-7 and the advice to resume."""
+    sc = tmp_path / "s.toml"
+    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=1500, extra="droplet_radius = 0.8"))
+    out = tmp_path / "p.h5"
+    rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
+    assert rc == 1 and "'path.droplet_radius'" in last and "dissolved" in last, last
+    assert not os.path.exists(out)
