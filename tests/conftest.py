@@ -40,10 +40,25 @@ SMALL_SCENE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__fil
                            "inputs", "scenes", "droplet-2d-small.toml")
 
 
+def frozen_copy(state):
+    """A copy of a PathState whose arrays are read-only: a test that tries to change the
+    shared converged path fails at once instead of corrupting the other tests."""
+    import copy
+
+    st = copy.deepcopy(state)
+    for k, v in vars(st).items():
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    return st
+
+
 @pytest.fixture(scope="session")
 def small_path(tmp_path_factory):
-    """The converged path of the main-job scene (droplet-2d-small), computed once per
-    session: dict(setup, state, file, wall)."""
+    """The path of the main-job scene (droplet-2d-small), computed once per session and
+    shared read-only: dict(setup, state, file, wall).  The fixture does not assert
+    convergence (each test that needs it does), so a non-converging string fails those
+    tests instead of erroring every user of the fixture.  ``state`` is a read-only copy;
+    tests that run the driver build their own setup (fixture ``small_setup``)."""
     import time
 
     from pyworkflow import driver
@@ -55,6 +70,75 @@ def small_path(tmp_path_factory):
     t = time.perf_counter()
     st = driver.run_path(sc, str(out), quiet=True, su=su)
     wall = time.perf_counter() - t
-    assert st.converged, f"string not converged: residual {st.residual:.2e}"
-    yield {"setup": su, "state": st, "file": str(out), "wall": wall}
+    yield {"setup": su, "state": frozen_copy(st), "file": str(out), "wall": wall}
+    su.close()
+
+
+@pytest.fixture
+def small_setup():
+    """A fresh driver.setup of the main-job scene (geometry and LAMMPS engine, 0.15 s),
+    for tests that run the driver themselves."""
+    from pyworkflow import driver
+    from pyworkflow import scene as S
+
+    su = driver.setup(S.load(SMALL_SCENE))
+    yield su
+    su.close()
+
+
+# A tiny scene for unit and option tests: 10 x 10 box, 400 particles, 7 images.  At
+# rho_mean = 1.38 (below the spinodal 1.42) the droplet endpoint is stable in this box
+# and the path converges in ~220 iterations (0.6 s; endpoint relaxation 0.15 s with
+# relax_tol = 3e-4, the floor of the relaxed droplet being ~8e-5).  Barrier 0.417.
+TINY_SCENE = """
+name = "tiny"
+dimension = 2
+box = [10.0, 10.0]
+
+[fluid]
+A = 0.5
+rho_v = 1.0
+rho_l = 3.0
+kappa = 1.0
+rho_mean = 1.38
+eta = [3.0, 3.0]
+
+[particles]
+spacing = 0.5
+sigma = 0.6
+
+[path]
+images = 7
+dt = 0.1
+relax_tol = 3e-4
+"""
+
+
+def tiny_scene(**path_keys):
+    """The tiny scene with [path] keys added or replaced (values as TOML literals)."""
+    import re
+
+    from pyworkflow import scene as S
+
+    text = TINY_SCENE
+    for k, v in path_keys.items():
+        line = f"{k} = {v}"
+        if re.search(rf"(?m)^{k} = ", text):
+            text = re.sub(rf"(?m)^{k} = .*$", line, text)
+        else:
+            text = text.rstrip("\n") + "\n" + line + "\n"
+    return S.parse(text)
+
+
+@pytest.fixture(scope="session")
+def tiny_path(tmp_path_factory):
+    """Converged path of the tiny scene with its own setup, shared read-only:
+    dict(scene, setup, state (read-only copy), file)."""
+    from pyworkflow import driver
+
+    sc = tiny_scene()
+    su = driver.setup(sc)
+    out = tmp_path_factory.mktemp("tiny_path") / "tiny.h5"
+    st = driver.run_path(sc, str(out), quiet=True, su=su)
+    yield {"scene": sc, "setup": su, "state": frozen_copy(st), "file": str(out)}
     su.close()

@@ -23,6 +23,7 @@ def test_mass_of_every_image_is_conserved(small_path):
     reparametrization takes combinations with weights summing to 1: total mass is
     conserved to round-off (1e-12 relative: ~1e3 iterations x 1e-16 per update)."""
     st = small_path["state"]
+    assert st.converged
     total = st.mass.sum(axis=1)
     sc = S.load(SMALL_SCENE)
     expected = sc.fluid.rho_mean * np.prod(sc.box)
@@ -36,6 +37,7 @@ def test_endpoints_are_stationary(small_path):
     grid-scale drift, DESIGN.md §3 (vi)): its residual relative to the initial rate of
     the tanh droplet is reported and must be below 3e-3."""
     st = small_path["state"]
+    assert st.converged
     assert st.residual_A < 1e-10
     assert st.residual_B < 3e-3
 
@@ -43,7 +45,10 @@ def test_endpoints_are_stationary(small_path):
 def test_shape_of_the_path(small_path):
     """H rises to a single maximum at the transition state and falls; max|v_I| is below
     5 % of its largest value at both ends and at the transition state, and clearly
-    non-zero in between, once on each side (the two bumps of seed Fig. 4)."""
+    non-zero in between, once on each side (the two bumps of seed Fig. 4).  The flow
+    goes toward the growing droplet on both sides: at every interior image but the
+    saddle, more than 90 % of sum_j |P_j . r^_j| (radial from the droplet centre) is
+    inward (measured 97-100 %)."""
     st = small_path["state"]
     H, v, k = st.energy, st.vmax, st.saddle_index
     assert 0 < k < len(H) - 1
@@ -57,13 +62,36 @@ def test_shape_of_the_path(small_path):
     for i in (0, k, len(v) - 1):
         assert v[i] < 0.05 * vmax, (i, v[i], vmax)
     assert v[1:k].max() > 0.3 * vmax and v[k + 1 : -1].max() > 0.3 * vmax
+    dx = st.positions - 0.5 * np.asarray(S.load(SMALL_SCENE).box)
+    er = dx / np.maximum(np.linalg.norm(dx, axis=1), 1e-12)[:, None]
+    for i in range(1, len(H) - 1):
+        if i != k:
+            pr = np.sum(st.momentum[i] * er, axis=1)
+            assert np.sum(-pr[pr < 0]) > 0.9 * np.sum(np.abs(pr)), i
 
 
 def test_path_file_contract(small_path):
-    """Every name and shape of DESIGN.md §6 is in the file."""
+    """Every name and shape of DESIGN.md §6 is in the file, and the values that can be
+    recomputed from the file alone agree: barrier = H_TS - H_A from images/energy with
+    the transition state the highest interior image = saddle_index (1e-14), kinetic =
+    sum |P|^2/2m (1e-13), positions = the 40 x 40 lattice of spacing 0.5 (exact), and
+    the file holds the run's arrays (exact).  (tests/test_pathfile.py checks every
+    attribute and dataset by value on the tiny scene.)"""
     st = small_path["state"]
+    assert st.converged
     K, N = st.mass.shape
     with h5py.File(small_path["file"], "r") as f:
+        E = f["images/energy"][...]
+        k = int(np.argmax(E[1:-1])) + 1
+        assert int(f.attrs["saddle_index"]) == k == st.saddle_index
+        assert float(f.attrs["barrier"]) == pytest.approx(E[k] - E[0], rel=1e-14)
+        M, P = f["images/mass"][...], f["images/momentum"][...]
+        np.testing.assert_allclose(f["images/kinetic"][...], 0.5 * np.sum(np.sum(P * P, axis=2) / M, axis=1),
+                                   rtol=1e-13, atol=1e-300)
+        assert np.array_equal(M, st.mass) and np.array_equal(E, st.energy)
+        a = (np.arange(40) + 0.5) * 0.5
+        gx, gy = np.meshgrid(a, a, indexing="ij")
+        assert np.array_equal(f["particles/positions"][...], np.stack([gx.ravel(), gy.ravel()], axis=1))
         for a in ("barrier", "converged", "scene"):
             assert a in f.attrs
         assert f.attrs["scene"] == open(SMALL_SCENE).read()
@@ -81,12 +109,12 @@ def test_path_file_contract(small_path):
         assert np.all(np.diff(f["history/wall_time"][...]) >= 0)
 
 
-def test_resume_continues_the_same_iteration(small_path, tmp_path):
+def test_resume_continues_the_same_iteration(small_setup, tmp_path):
     """Stopping after 40 iterations and resuming gives bitwise the same path as an
     uninterrupted run of the same length (the iteration is deterministic and the
     checkpoint holds the whole state)."""
     sc = S.load(SMALL_SCENE)
-    su = small_path["setup"]
+    su = small_setup
     a = tmp_path / "a.h5"
     b = tmp_path / "b.h5"
     driver.run_path(sc, str(a), quiet=True, max_iter=40, su=su)
@@ -100,16 +128,16 @@ def test_resume_continues_the_same_iteration(small_path, tmp_path):
     assert len(ra.history["residual"]) == 70
 
 
-def test_resume_refuses_another_scene(small_path, tmp_path):
+def test_resume_refuses_another_scene(small_setup, tmp_path):
     sc = S.load(SMALL_SCENE)
     a = tmp_path / "a.h5"
-    driver.run_path(sc, str(a), quiet=True, max_iter=2, su=small_path["setup"])
+    driver.run_path(sc, str(a), quiet=True, max_iter=2, su=small_setup)
     other = S.parse(sc.source.replace("images = 20", "images = 21"))
     with pytest.raises(ValueError, match="different scene"):
-        driver.run_path(other, str(a), resume=True, quiet=True, su=small_path["setup"])
+        driver.run_path(other, str(a), resume=True, quiet=True, su=small_setup)
 
 
-def test_blowup_stops_and_keeps_last_good_state(small_path, tmp_path):
+def test_blowup_stops_and_keeps_last_good_state(small_setup, tmp_path):
     """A pseudo-time step far above the stability limit makes the iteration blow up;
     the driver stops with a message naming path.dt and keeps the last checkpoint."""
     sc = S.load(SMALL_SCENE)
@@ -118,7 +146,7 @@ def test_blowup_stops_and_keeps_last_good_state(small_path, tmp_path):
     sc.path.checkpoint_every = 1
     out = tmp_path / "boom.h5"
     with pytest.raises(driver.PathDiverged, match="path.dt"):
-        driver.run_path(sc, str(out), quiet=True, max_iter=200, su=small_path["setup"])
+        driver.run_path(sc, str(out), quiet=True, max_iter=200, su=small_setup)
     kept = pathfile.read(out)
     assert np.all(np.isfinite(kept.mass)) and np.all(kept.mass > 0)
     assert not kept.converged
@@ -140,12 +168,12 @@ def test_cli_path_and_errors(tmp_path):
     assert "barrier" in r.stdout and pathfile.read(out).iteration == 3
 
 
-def test_doubling_the_images_keeps_the_barrier(small_path, tmp_path):
+def test_doubling_the_images_keeps_the_barrier(small_path, small_setup, tmp_path):
     """10 and 20 images give the same barrier within 0.5 %: the climbing image sits on
     the saddle whatever the resolution of the string (measured: 0.02 %; 40 images in
     analysis/study_string_variants.py differ by 0.01 %)."""
     sc = S.parse(open(SMALL_SCENE).read().replace("images = 20", "images = 10"))
-    st10 = driver.run_path(sc, str(tmp_path / "k10.h5"), quiet=True, su=small_path["setup"])
+    st10 = driver.run_path(sc, str(tmp_path / "k10.h5"), quiet=True, su=small_setup)
     st20 = small_path["state"]
-    assert st10.converged
+    assert st10.converged and st20.converged
     assert abs(st10.barrier - st20.barrier) < 5e-3 * st20.barrier

@@ -13,7 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pyworkflow import saddle
+from pyworkflow import driver, saddle
+
+from conftest import tiny_scene
 
 SCENE = Path(__file__).resolve().parents[1] / "inputs" / "scenes" / "droplet-2d-small.toml"
 
@@ -35,12 +37,18 @@ def test_newton_krylov_saddle_matches_string(path, nk):
 
     Tolerances: the two are different discretizations of stationarity (mu = const vs
     the flow's B F^C = 0 with the string's 1e-3 residual), so they agree only to the
-    discretization level; measured 2e-4 of the barrier, 0.5 % leaves a margin.  The
+    discretization level; measured 4.2e-4 of the barrier, bound 1.5e-3 (3.6x; the
+    images next to the saddle are 5 % of the barrier below it).  On this scene a
+    string without climbing comes as close (measured 5.3e-4: its top image differs
+    from the climbing one by only 1.1e-4 of the barrier, under the discretization-level
+    disagreement), so the climbing image is checked on the tiny scene below, where the
+    plain string misses by 1.9e-2; here the path must say it climbed.  The
     Newton residual max|mu - mean(mu)| must fall below 1e-5 of its value at the start
     (asked 1e-6, measured 9e-7 in 26 Newton steps; 1e-5 allows for round-off in
     LAMMPS's mu), and the total mass is kept to 1e-8 (it is a linear equation).
     """
     su, st = path
+    assert st.converged and st.climbing
     k = st.saddle_index
     assert 0 < k < len(st.energy) - 1
     assert nk.converged, f"Newton-Krylov stopped at residual {nk.residual:.2e}"
@@ -48,7 +56,7 @@ def test_newton_krylov_saddle_matches_string(path, nk):
     assert nk.mass_error < 1e-8 * st.mass[k].sum()
     assert np.all(nk.mass > 0)
     rel = abs(nk.free_energy - st.energy[k]) / st.barrier
-    assert rel < 5e-3, (nk.free_energy, st.energy[k], st.barrier)
+    assert rel < 1.5e-3, (nk.free_energy, st.energy[k], st.barrier)
     # it is the top of the path, not an endpoint: well above both ends
     assert nk.free_energy - st.energy[0] > 0.9 * st.barrier
 
@@ -98,3 +106,52 @@ def test_downhill_from_either_side(path):
     assert down.rho_max[-1] < fl.rho_mean + 0.05
     assert abs(down.H[-1] - H_A) < 1e-3 * st.barrier, (down.H[-1], H_A)
     assert np.all(np.diff(down.H) < 1e-9)
+
+
+# -- the climbing image, on the tiny scene of conftest.py ---------------------------------
+TINY_BOUND = 2e-3  # measured agreement with climbing: 5.6e-4 (NK from the top image)
+
+
+def nk_miss(su, st):
+    k = st.saddle_index
+    nk = saddle.newton_krylov_saddle(su, st.mass[k], rtol=1e-6)
+    assert nk.converged
+    return abs(nk.free_energy - st.energy[k]) / st.barrier
+
+
+def rate_at_top(su, st):
+    """|b| of the flow at the highest image (adjoint before it, downhill from it on, as
+    in the string), relative to the string's residual scale residual_ref."""
+    fl = su.flow
+    M, P = np.asarray(st.mass), np.asarray(st.momentum)
+    fr = fl.forces(M, P)
+    H = fr.free_energy + fl.kinetic(M, P)
+    k = int(np.argmax(H[1:-1])) + 1
+    sign = np.where(np.arange(len(M)) < k, -1.0, 1.0)
+    bm, bP = fl.rates(M, P, fr, sign)
+    return float(fl.norm(bm[k][None], bP[k][None])[0]) / st.residual_ref
+
+
+def test_climbing_image_sits_on_the_saddle_and_a_plain_string_misses_it(tiny_path, tmp_path):
+    """With the climbing image (the default) the top image of the converged tiny path is
+    the saddle: Newton-Krylov from it agrees within TINY_BOUND = 2e-3 of the barrier
+    (measured 5.6e-4), and the full rate |b| there (not only its normal part) is below
+    2e-3 of the residual scale residual_ref (measured 9.6e-4: it is the climbing
+    residual, < tol = 1e-3 at convergence, one update earlier).  The same string without
+    climbing (projected method, which converges without it; 7 images) has its top image
+    off the saddle by more than 5x the bound (measured 1.9e-2, 10x) and a rate there
+    above 4e-3 of the scale (measured 9.6e-3): a climbing image that does not climb, or
+    a path that stops at the nearest image, fails the first half."""
+    su, st = tiny_path["setup"], tiny_path["state"]
+    assert st.converged and st.climbing
+    assert nk_miss(su, st) < TINY_BOUND
+    assert rate_at_top(su, st) < 2e-3
+    sc = tiny_scene(climb="false", method='"projected"')
+    own = driver.setup(sc)
+    try:
+        plain = driver.run_path(sc, str(tmp_path / "plain.h5"), quiet=True, su=own)
+        assert plain.converged and not plain.climbing
+        assert nk_miss(own, plain) > 5 * TINY_BOUND
+        assert rate_at_top(own, plain) > 4e-3
+    finally:
+        own.close()

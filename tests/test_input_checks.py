@@ -1,0 +1,134 @@
+"""The CHECK lines of the LAMMPS input scripts (inputs/in.*) by value, on short runs
+(the scripts' variables overridden on the command line, as in test_dynamics.py, which
+checks the commands issued and the trajectories).  Each script states what its CHECK
+lines must show; here the claims that hold for any run length are asserted: total
+momentum at round-off where every force is pairwise, H not increasing without noise,
+the kinetic temperature near kT with noise, the densities in their phase, the symmetry
+of the sheared vapor and the positive power of the forcing.  Real LAMMPS (the wheel's
+lmp with the plugin).
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LMP = ROOT / ".venv" / "bin" / "lmp"
+NUM = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+SHORT = {
+    "in.vapor2d": dict(steps=60, every=20),
+    "in.droplet2d": dict(steps=60, every=20),
+    "in.droplet2d-noise": dict(steps=60, every=20),
+    "in.shear-vapor2d": dict(spin=40, avg=20, every=20),
+    "in.shear-droplet2d": dict(steps=60, every=20),
+}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """run(name) -> {label: [numbers]} of the CHECK lines of a short run of ``name``
+    (each script runs once per module)."""
+    done = {}
+
+    def get(name):
+        if name not in done:
+            done[name] = checks(name, tmp_path_factory.mktemp(name.replace(".", "_")))
+        return done[name]
+
+    return get
+
+
+def checks(name, tmp_path):
+    """{label: [numbers]} of the CHECK lines of a short run of ``name``; the label is the
+    text before the first number (numbers inside a trailing parenthesis are dropped)."""
+    args = [str(LMP), "-in", str(ROOT / "inputs" / name), "-log", "log.lammps", "-screen", "none", "-nocite"]
+    for k, v in SHORT[name].items():
+        args += ["-var", k, str(v)]
+    p = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    text = (tmp_path / "log.lammps").read_text()
+    assert p.returncode == 0, text[-2000:] + p.stderr
+    out = {}
+    for line in text.splitlines():
+        if not line.startswith("CHECK "):
+            continue
+        body = re.sub(r"\([^)]*\)\s*$", "", line[6:]).strip()
+        m = re.search(r"\s{2,}", body)
+        label, values = (body[: m.start()], body[m.end():]) if m else (body, "")
+        out[label.strip()] = [float(v) for v in NUM.findall(values)]
+    return out
+
+
+def test_vapor_with_noise(run):
+    """in.vapor2d (kT = 0.002, 1,600 particles): total momentum below 1e-12 (pairwise
+    friction and noise; printed 4e-16); <T> of the second half within 20 % of kT (30
+    steps of 1,600 particles: instantaneous fluctuation ~2.5 %, plus the approach to
+    equilibrium in so short a run; measured -6.6 %); the density stays a vapor, above
+    0.9 and below the spinodal 1.4226 (measured 1.197 .. 1.270)."""
+    c = run("in.vapor2d")
+    assert max(map(abs, c["momentum (x, y)"])) < 1e-12
+    assert abs(c["<T> 2nd half"][0] / 0.002 - 1) < 0.2
+    lo, hi = c["density range"]
+    assert 0.9 < lo < hi < 1.4226
+
+
+def test_droplet_without_noise(run):
+    """in.droplet2d (friction, no noise): H = F_h + kinetic does not increase (printed
+    33.585 -> 33.525) and the total momentum is below 1e-12."""
+    c = run("in.droplet2d")
+    H0, H1 = c["H(start) -> H(end)"]
+    assert H1 <= H0
+    assert max(map(abs, c["momentum (x, y)"])) < 1e-12
+
+
+def test_droplet_with_noise(run):
+    """in.droplet2d-noise: total momentum below 1e-12; <T> within 20 % of kT (measured
+    -3.8 %); the densities span the two phases: the largest within 5 % of rho_l = 3,
+    the smallest within 10 % of rho_v = 1 (measured 3.023 and 0.971)."""
+    c = run("in.droplet2d-noise")
+    assert max(map(abs, c["momentum (x, y)"])) < 1e-12
+    assert abs(c["<T> 2nd half"][0] / 0.002 - 1) < 0.2
+    lo, hi = c["density range"]
+    assert abs(hi / 3.0 - 1) < 0.05 and abs(lo - 1.0) < 0.1
+
+
+def test_sheared_vapor(run):
+    """in.shear-vapor2d: the forcing pushes +x near y = Y and -x near y = 0 with the
+    same profile on a uniform vapor, so u(Y) = -u(0) (1e-3 relative; printed equal) and
+    the total momentum stays below 1e-12; the fix injects energy (power > 0); the
+    density stays within 1 % of rho = 1.35 (measured 1.3416 .. 1.3516)."""
+    c = run("in.shear-vapor2d")
+    uY, mu0 = c["u(Y), -u(0)"][:2]
+    assert uY > 0 and abs(uY - mu0) < 1e-3 * uY
+    assert max(map(abs, c["momentum (x, y)"])) < 1e-12
+    assert c["power of the fix"][0] > 0
+    lo, hi = c["density range"]
+    assert 0.99 * 1.35 < lo < hi < 1.01 * 1.35
+
+
+def test_sheared_droplet(run):
+    """in.shear-droplet2d: the droplet stays where it started, between the layers
+    (liquid centre within 0.1 of (X/2, Y/2) = (5, 5) after the short run), with a
+    liquid core (largest density within 5 % of rho_l = 3, measured 3.103) in its vapor
+    (smallest within 5 % of rho_v = 1, measured 0.984), and the fix's power is
+    positive."""
+    c = run("in.shear-droplet2d")
+    xl, yl = c["liquid centre"][:2]
+    assert abs(xl - 5.0) < 0.1 and abs(yl - 5.0) < 0.1
+    rmax, rmin = c["droplet: rho max"][0], c["droplet: rho max"][-1]
+    assert abs(rmax / 3.0 - 1) < 0.05 and abs(rmin - 1.0) < 0.05
+    assert c["power of the fix"][0] > 0
+
+
+@pytest.mark.parametrize("name", list(SHORT))
+def test_every_check_line_has_numbers(name, run):
+    """Every CHECK line of every script carries at least one finite number (no 'nan',
+    no empty value)."""
+    c = run(name)
+    assert len(c) >= 3
+    for label, vals in c.items():
+        assert vals and all(v == v and abs(v) < 1e300 for v in vals), (label, vals)
