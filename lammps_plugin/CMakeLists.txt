@@ -40,13 +40,29 @@ if(NOT _rc EQUAL 0 OR NOT EXISTS "${LAMMPS_HEADER_DIR}/pair.h")
 endif()
 message(STATUS "LAMMPS headers: ${LAMMPS_HEADER_DIR}")
 
+# the LAMMPS version string of the installed wheel ("22 Jul 2025"), from the
+# __version__ = YYYYMMDD of its Python module (read as text: importing lammps needs libmpi)
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c
+    "import importlib.util, os, re; s = importlib.util.find_spec('lammps'); t = open(os.path.join(list(s.submodule_search_locations)[0], '__init__.py')).read(); v = re.search(r'^__version__ *= *([0-9]{8})', t, re.M).group(1); m = 'Jan Feb Mar Apr May Jun Jul Aug Sep Oct Nov Dec'.split(); print(f'{int(v[6:])} {m[int(v[4:6]) - 1]} {v[:4]}')"
+  OUTPUT_VARIABLE SPHK_LAMMPS_VERSION OUTPUT_STRIP_TRAILING_WHITESPACE RESULT_VARIABLE _rc)
+if(NOT _rc EQUAL 0 OR SPHK_LAMMPS_VERSION STREQUAL "")
+  message(FATAL_ERROR "could not read the LAMMPS version of the installed lammps wheel")
+endif()
+message(STATUS "LAMMPS version of the wheel: ${SPHK_LAMMPS_VERSION}")
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+
 add_library(sphkortewegplugin MODULE
   sphkortewegplugin.cpp
   pair_sph_korteweg.cpp
+  pair_sph_korteweg_omp.cpp
   fix_shear_forcing.cpp)
 target_include_directories(sphkortewegplugin PRIVATE "${LAMMPS_HEADER_DIR}" "${CMAKE_CURRENT_SOURCE_DIR}")
 target_compile_definitions(sphkortewegplugin PRIVATE LAMMPS_SMALLBIG LAMMPS_LIB_MPI
-  SPHK_LAMMPS_VERSION="22 Jul 2025")
+  "SPHK_LAMMPS_VERSION=\"${SPHK_LAMMPS_VERSION}\"")
+# OpenMP for pair sph/korteweg/omp; at run time the symbols bind to the OpenMP
+# runtime that liblammps already loaded (the wheel is built with OPENMP)
+target_link_libraries(sphkortewegplugin PRIVATE OpenMP::OpenMP_CXX)
 target_compile_options(sphkortewegplugin PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
 # LAMMPS symbols resolve at load time from the lmp executable or from liblammps.so,
 # which the Python module opens with RTLD_GLOBAL.

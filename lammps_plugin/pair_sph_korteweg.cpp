@@ -2,9 +2,10 @@
    pair_style sph/korteweg
 
    Conservative part: exact force -dF_h/dr of the discrete Korteweg free energy
-     F_h = sum_i m_i [ f(rho_i)/rho_i + kappa |g_i|^2 / (2 rho_i) ],
+     F_h = sum_i m_i [ (f(rho_i) - P0)/rho_i + kappa |g_i|^2 / (2 rho_i) ],
      rho_i = sum_j m_j W(r_ij),  g_i = sum_j m_j grad W(r_i - r_j),
-   with the truncated Gaussian W(r) = c exp(-r^2/sigma^2), r < rc.
+   with the truncated (or tapered) Gaussian W, r < rc, and P0 the optional
+   background pressure ("pb", default 0).
    Dissipative part: SDPD-type pair friction
      F_i += -c_ij eta_ij [ v_ij + (d+2) e_ij (e_ij . v_ij) ],
      c_ij = m_i m_j (-W'(r)/r) / (rho_i rho_j),
@@ -13,6 +14,10 @@
    Two-pass many-body compute in the shape of pair eam:
      forward comm of masses -> pass 1 (rho, g) -> reverse comm (newton on)
      -> per-atom coefficients a_i, h_i -> forward comm -> pass 2 (forces).
+   Every per-atom loop runs over the atoms of the neighbor list (under pair
+   hybrid, types left out of this style are not in it and are never touched).
+   The passes are written for a range of the list and an accumulator (Accum),
+   so that the /omp variant runs the same code on per-thread ranges.
    Documentation and derivations: lammps_plugin/doc/pair_sph_korteweg.md
 ------------------------------------------------------------------------- */
 
@@ -22,26 +27,38 @@
 #include "comm.h"
 #include "domain.h"
 #include "error.h"
+#include "fix.h"
 #include "force.h"
 #include "memory.h"
+#include "modify.h"
 #include "neigh_list.h"
 #include "neighbor.h"
 #include "update.h"
 
 #include <cmath>
 #include <cstring>
+#include <string>
 
 using namespace LAMMPS_NS;
 using namespace SPHK;
+
+// internal fix property/atom instances that hold the named per-atom outputs
+static const char *const RHO_FIX = "SPHK_RHO";
+static const char *const SPLIT_FIX = "SPHK_SPLIT";
 
 /* ---------------------------------------------------------------------- */
 
 PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
 {
+  // no single(): the energy is not a sum of pair terms and the pair forces are not
+  // central (see the doc, "Restrictions"); pair_write, compute pair/local and
+  // compute group/group then stop with LAMMPS's own error
   single_enable = 0;
-  restartinfo = 0;
-  one_coeff = 1;
+  restartinfo = 1;
+  one_coeff = 0;    // pair_coeff I J for subsets of types (pair hybrid)
   manybody_flag = 1;
+  writedata = 1;    // write_data / write_coeff write the type pairs (no values)
+  respa_enable = 0;
 
   sigma = -1.0;
   kappa = -1.0;
@@ -51,24 +68,29 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   seed = 0;
   split_flag = 0;
   taper_flag = 0;
+  pb = 0.0;
   wnorm = w0 = 0.0;
+  warned_energy = warned_min = 0;
 
   nmax = 0;
-  custom_nmax = 0;
+  mass = nullptr;
   rho = nullptr;
   grad = nullptr;
   acoef = nullptr;
   hvec = nullptr;
   eta_at = nullptr;
   phi = nullptr;
+  rho_out = nullptr;
   fcons = nullptr;
   ffric = nullptr;
   mu = nullptr;
+  own_rho_fix = own_split_fix = 0;
 
-  maxpair = maxfirst = 0;
+  maxpair = 0;
+  maxfirst = 0;
   pair_j = nullptr;
   pair_w = nullptr;
-  pair_first = nullptr;
+  pair_first = pair_last = nullptr;
 
   comm_forward = 5;
   comm_reverse = 7;
@@ -79,6 +101,8 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
 PairSPHKorteweg::~PairSPHKorteweg()
 {
   if (copymode) return;
+  memory->destroy(mass);
+  memory->destroy(rho);
   memory->destroy(grad);
   memory->destroy(acoef);
   memory->destroy(hvec);
@@ -87,53 +111,140 @@ PairSPHKorteweg::~PairSPHKorteweg()
   memory->destroy(pair_j);
   memory->destroy(pair_w);
   memory->destroy(pair_first);
+  memory->destroy(pair_last);
   if (allocated) {
     memory->destroy(setflag);
     memory->destroy(cutsq);
   }
+  // the internal fixes go with the style that made them (modify outlives force)
+  if (modify) {
+    if (own_split_fix && modify->get_fix_by_id(SPLIT_FIX)) modify->delete_fix(SPLIT_FIX);
+    if (own_rho_fix && modify->get_fix_by_id(RHO_FIX)) modify->delete_fix(RHO_FIX);
+  }
 }
 
 /* ----------------------------------------------------------------------
-   per-atom work arrays; rho, and with split the force parts and mu, live in
-   custom atom arrays so that Python reads them with extract_atom
+   named per-atom outputs: custom properties d_sphk_rho (always) and, with split,
+   d2_sphk_fc, d2_sphk_ff, d_sphk_mu, held by internal fix property/atom instances
+   (LAMMPS grows them with atom->nmax, sorts and migrates them); needs the box
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::make_storage()
+{
+  if (!domain->box_exist) return;
+  int flag, cols;
+  if (atom->find_custom("sphk_rho", flag, cols) < 0) {
+    modify->add_fix(std::string(RHO_FIX) + " all property/atom d_sphk_rho writedata no");
+    own_rho_fix = 1;
+  }
+  if (split_flag && atom->find_custom("sphk_fc", flag, cols) < 0) {
+    modify->add_fix(std::string(SPLIT_FIX) +
+                    " all property/atom d2_sphk_fc 3 d2_sphk_ff 3 d_sphk_mu writedata no");
+    own_split_fix = 1;
+  }
+}
+
+/* ----------------------------------------------------------------------
+   pair-owned work arrays at atom->nmax (local + ghost), and the current
+   addresses of the named outputs (their fixes may have reallocated them)
 ------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::grow_peratom()
 {
   if (atom->nmax > nmax) {
     nmax = atom->nmax;
+    memory->destroy(mass);
+    memory->destroy(rho);
     memory->destroy(grad);
     memory->destroy(acoef);
     memory->destroy(hvec);
     memory->destroy(eta_at);
     memory->destroy(phi);
+    memory->create(mass, nmax, "pair:mass");
+    memory->create(rho, nmax, "pair:rho");
     memory->create(grad, nmax, 3, "pair:grad");
     memory->create(acoef, nmax, "pair:acoef");
     memory->create(hvec, nmax, 3, "pair:hvec");
     memory->create(eta_at, nmax, "pair:eta");
     memory->create(phi, nmax, "pair:phi");
+    // atoms outside this style's list are never written: keep them defined
+    memset(mass, 0, sizeof(double) * nmax);
+    memset(rho, 0, sizeof(double) * nmax);
+    memset(&grad[0][0], 0, sizeof(double) * 3 * nmax);
+    memset(acoef, 0, sizeof(double) * nmax);
+    memset(&hvec[0][0], 0, sizeof(double) * 3 * nmax);
+    memset(eta_at, 0, sizeof(double) * nmax);
+    memset(phi, 0, sizeof(double) * nmax);
   }
-  // custom atom arrays made with Atom::add_custom() are allocated at the atom->nmax
-  // of that moment and not enlarged with it: grow them here (local + ghost)
+  make_storage();
   int flag, cols;
   const int irho = atom->find_custom("sphk_rho", flag, cols);
-  const int ifc = split_flag ? atom->find_custom("sphk_fc", flag, cols) : -1;
-  const int iff = split_flag ? atom->find_custom("sphk_ff", flag, cols) : -1;
-  const int imu = split_flag ? atom->find_custom("sphk_mu", flag, cols) : -1;
-  if (atom->nmax > custom_nmax) {
-    custom_nmax = atom->nmax;
-    memory->grow(atom->dvector[irho], custom_nmax, "pair:sphk_rho");
-    if (split_flag) {
-      memory->grow(atom->darray[ifc], custom_nmax, 3, "pair:sphk_fc");
-      memory->grow(atom->darray[iff], custom_nmax, 3, "pair:sphk_ff");
-      memory->grow(atom->dvector[imu], custom_nmax, "pair:sphk_mu");
-    }
-  }
-  rho = atom->dvector[irho];
+  if (irho < 0) error->all(FLERR, "Pair sph/korteweg: per-atom property sphk_rho was deleted");
+  rho_out = atom->dvector[irho];
   if (split_flag) {
+    const int ifc = atom->find_custom("sphk_fc", flag, cols);
+    const int iff = atom->find_custom("sphk_ff", flag, cols);
+    const int imu = atom->find_custom("sphk_mu", flag, cols);
+    if (ifc < 0 || iff < 0 || imu < 0)
+      error->all(FLERR, "Pair sph/korteweg: per-atom properties of 'split yes' were deleted");
     fcons = atom->darray[ifc];
     ffric = atom->darray[iff];
     mu = atom->dvector[imu];
+  }
+}
+
+/* ----------------------------------------------------------------------
+   m_i: per-atom rmass when the atom style has it, else the per-type mass
+   (atom_style sph); ghosts get the current rmass from their owners on every
+   call (masses may be changed at fixed positions, as in the path method)
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::fill_masses()
+{
+  const int nlocal = atom->nlocal;
+  if (atom->rmass) {
+    const double *rmass = atom->rmass;
+    for (int i = 0; i < nlocal; i++) mass[i] = rmass[i];
+    comm_stage = COMM_MASS;
+    comm->forward_comm(this, 1);
+  } else {
+    const double *tmass = atom->mass;
+    const int *type = atom->type;
+    const int nall = nlocal + atom->nghost;
+    for (int i = 0; i < nall; i++) mass[i] = tmass[type[i]];
+  }
+}
+
+/* ----------------------------------------------------------------------
+   room for every listed pair; the ii-th atom's pairs start at the prefix sum
+   of numneigh so that ranges of the list can be filled independently
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::prepare_pairs()
+{
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  const int *numneigh = list->numneigh;
+  if (inum + 1 > maxfirst) {
+    maxfirst = inum + 1;
+    memory->destroy(pair_first);
+    memory->destroy(pair_last);
+    memory->create(pair_first, maxfirst, "pair:pair_first");
+    memory->create(pair_last, maxfirst, "pair:pair_last");
+  }
+  bigint npairs = 0;
+  for (int ii = 0; ii < inum; ii++) {
+    pair_first[ii] = npairs;
+    pair_last[ii] = npairs;
+    npairs += numneigh[ilist[ii]];
+  }
+  pair_first[inum] = pair_last[inum] = npairs;
+  if (npairs > maxpair) {
+    maxpair = npairs;
+    memory->destroy(pair_j);
+    memory->destroy(pair_w);
+    pair_j = (int *) memory->smalloc(sizeof(int) * maxpair, "pair:pair_j");
+    pair_w = (double *) memory->smalloc(sizeof(double) * maxpair, "pair:pair_w");
   }
 }
 
@@ -143,102 +254,117 @@ void PairSPHKorteweg::compute(int eflag, int vflag)
 {
   ev_init(eflag, vflag);
   grow_peratom();
-
-  // masses may have been changed at fixed positions (path method):
-  // ghosts get the current rmass from their owners on every call
-
-  comm_stage = COMM_MASS;
-  comm->forward_comm(this, 1);
-
-  density_pass();
-  if (force->newton_pair) {
-    comm_stage = COMM_DENS;
-    comm->reverse_comm(this, 4);
-  }
-
-  coefficients(eflag);
-  comm_stage = COMM_COEF;
-  comm->forward_comm(this, 5);
-
-  const int evt = vflag_either ? 1 : 0;
-  const int newton = force->newton_pair ? 1 : 0;
-  const int fric = friction_flag;
-  const int noise = (friction_flag && kT > 0.0) ? 1 : 0;
-  const int split = split_flag;
-
-  // 32 instantiations: only the terms a run uses are in its inner loop
-#define SPHK_CALL(E, N, F, R, S)                                                        \
-  if (evt == E && newton == N && fric == F && noise == R && split == S)                 \
-    force_pass<E, N, F, R, S>();
-#define SPHK_S(E, N, F, R) SPHK_CALL(E, N, F, R, 0) else SPHK_CALL(E, N, F, R, 1)
-#define SPHK_R(E, N, F) SPHK_S(E, N, F, 0) else SPHK_S(E, N, F, 1)
-#define SPHK_F(E, N) SPHK_R(E, N, 0) else SPHK_R(E, N, 1)
-#define SPHK_N(E) SPHK_F(E, 0) else SPHK_F(E, 1)
-  SPHK_N(0) else SPHK_N(1)
-#undef SPHK_N
-#undef SPHK_F
-#undef SPHK_R
-#undef SPHK_S
-#undef SPHK_CALL
-
-  if (split && newton) {
-    comm_stage = COMM_SPLIT;
-    comm->reverse_comm(this, 7);
-  }
-
+  fill_masses();
+  prepare_pairs();
+  compute_serial_passes();
   if (vflag_fdotr) virial_fdotr_compute();
 }
 
 /* ----------------------------------------------------------------------
-   pass 1: rho_i = sum_j m_j W(r_ij) (self term included), g_i = sum_j m_j grad W
+   the two passes and their communication, one thread
 ------------------------------------------------------------------------- */
 
-void PairSPHKorteweg::density_pass()
+void PairSPHKorteweg::compute_serial_passes()
 {
-  double **x = atom->x;
-  double *rmass = atom->rmass;
   const int nlocal = atom->nlocal;
   const int nall = nlocal + atom->nghost;
   const int newton = force->newton_pair;
-  const int n = newton ? nall : nlocal;
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
 
-  for (int i = 0; i < n; i++) {
+  // pass 1 (ghost entries collect contributions with newton on)
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
     rho[i] = 0.0;
     grad[i][0] = grad[i][1] = grad[i][2] = 0.0;
   }
+  for (int i = nlocal; i < nall; i++) {
+    rho[i] = 0.0;
+    grad[i][0] = grad[i][1] = grad[i][2] = 0.0;
+  }
+  Accum acc;
+  memset(&acc, 0, sizeof(acc));
+  acc.rho = rho;
+  acc.grad = (double(*)[3]) & grad[0][0];
+  density_range(0, inum, acc);
+  if (newton) {
+    comm_stage = COMM_DENS;
+    comm->reverse_comm(this, 4);
+  }
 
+  check_densities();
+  double energy = 0.0;
+  coefficients_range(0, inum, energy);
+  if (eflag_global) eng_vdwl += energy;
+  comm_stage = COMM_COEF;
+  comm->forward_comm(this, 5);
+
+  // pass 2
+  zero_outputs(nall);
+  acc.f = (double(*)[3]) & atom->f[0][0];
+  if (split_flag) {
+    acc.fc = (double(*)[3]) & fcons[0][0];
+    acc.ff = (double(*)[3]) & ffric[0][0];
+    acc.mu = mu;
+  }
+  acc.vatom = vflag_atom ? (double(*)[6]) & vatom[0][0] : nullptr;
+  dispatch_force(0, inum, acc);
+  if (vflag_global)
+    for (int k = 0; k < 6; k++) virial[k] += acc.virial[k];
+
+  if (split_flag && newton) {
+    comm_stage = COMM_SPLIT;
+    comm->reverse_comm(this, 7);
+  }
+}
+
+/* ----------------------------------------------------------------------
+   split outputs: zero, and the explicit part and self term of dF_h/dm_i
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::zero_outputs(int nall)
+{
+  if (!split_flag) return;
+  const int nlocal = atom->nlocal;
   const int inum = list->inum;
+  const int *ilist = list->ilist;
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
+    fcons[i][0] = fcons[i][1] = fcons[i][2] = 0.0;
+    ffric[i][0] = ffric[i][1] = ffric[i][2] = 0.0;
+    mu[i] = phi[i] / mass[i] + acoef[i] * w0;
+  }
+  for (int i = nlocal; i < nall; i++) {
+    fcons[i][0] = fcons[i][1] = fcons[i][2] = 0.0;
+    ffric[i][0] = ffric[i][1] = ffric[i][2] = 0.0;
+    mu[i] = 0.0;
+  }
+}
+
+/* ----------------------------------------------------------------------
+   pass 1 on list entries [iifrom, iito):
+   rho_i = sum_j m_j W(r_ij) (self term included), g_i = sum_j m_j grad W
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
+{
+  double **x = atom->x;
+  const int nlocal = atom->nlocal;
+  const int newton = force->newton_pair;
   const int *ilist = list->ilist;
   const int *numneigh = list->numneigh;
   int **firstneigh = list->firstneigh;
+  double *arho = acc.rho;
+  double(*agrad)[3] = acc.grad;
 
-  // room for every listed pair (those within the cutoff are kept for pass 2)
-  if (inum + 1 > maxfirst) {
-    maxfirst = inum + 1;
-    memory->destroy(pair_first);
-    memory->create(pair_first, maxfirst, "pair:pair_first");
-  }
-  bigint npairs = 0;
-  for (int ii = 0; ii < inum; ii++) npairs += numneigh[ilist[ii]];
-  if (npairs > MAXSMALLINT)
-    error->one(FLERR, "Pair sph/korteweg: too many neighbor pairs ({}) on one rank", npairs);
-  if (npairs > maxpair) {
-    maxpair = (int) npairs;
-    memory->destroy(pair_j);
-    memory->destroy(pair_w);
-    memory->create(pair_j, maxpair, "pair:pair_j");
-    memory->create(pair_w, maxpair, "pair:pair_w");
-  }
-  int k = 0;
-
-  for (int ii = 0; ii < inum; ii++) {
+  for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
-    const double mi = rmass[i];
+    const double mi = mass[i];
     double ri = mi * w0, gx = 0.0, gy = 0.0, gz = 0.0;
     const int *jlist = firstneigh[i];
     const int jnum = numneigh[i];
-    pair_first[ii] = k;
+    bigint k = pair_first[ii];
 
     for (int jj = 0; jj < jnum; jj++) {
       const int j = jlist[jj] & NEIGHMASK;
@@ -249,7 +375,7 @@ void PairSPHKorteweg::density_pass()
       pair_j[k] = j;
       pair_w[k] = w;
       k++;
-      const double mj = rmass[j];
+      const double mj = mass[j];
       double dw, g2;    // grad W(r_i - r_j) = -dw * (x_i - x_j)
       kern.derivs(rsq, w, dw, g2);
       ri += mj * w;
@@ -257,44 +383,60 @@ void PairSPHKorteweg::density_pass()
       gy -= mj * dw * dy;
       gz -= mj * dw * dz;
       if (newton || j < nlocal) {
-        rho[j] += mi * w;
-        grad[j][0] += mi * dw * dx;
-        grad[j][1] += mi * dw * dy;
-        grad[j][2] += mi * dw * dz;
+        arho[j] += mi * w;
+        agrad[j][0] += mi * dw * dx;
+        agrad[j][1] += mi * dw * dy;
+        agrad[j][2] += mi * dw * dz;
       }
     }
-    rho[i] += ri;
-    grad[i][0] += gx;
-    grad[i][1] += gy;
-    grad[i][2] += gz;
+    pair_last[ii] = k;
+    arho[i] += ri;
+    agrad[i][0] += gx;
+    agrad[i][1] += gy;
+    agrad[i][2] += gz;
   }
-  pair_first[inum] = k;
 }
 
-/* ----------------------------------------------------------------------
-   per-atom coefficients of the force and the energy phi_i of atom i
-------------------------------------------------------------------------- */
+/* ---------------------------------------------------------------------- */
 
-void PairSPHKorteweg::coefficients(int /*eflag*/)
+void PairSPHKorteweg::check_densities()
 {
-  double *rmass = atom->rmass;
-  const int nlocal = atom->nlocal;
-
-  for (int i = 0; i < nlocal; i++) {
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
     const double r = rho[i];
     if (!(r > 0.0))
       error->one(FLERR, "Pair sph/korteweg: density {} of atom {} is not positive (mass {})", r,
-                 atom->tag[i], rmass[i]);
+                 atom->tag[i], mass[i]);
     if (fe.model == 1 && fe.b * r >= 1.0)
       error->one(FLERR,
                  "Pair sph/korteweg: density {} of atom {} reaches the van der Waals "
                  "limit 1/b = {}",
                  r, atom->tag[i], 1.0 / fe.b);
+  }
+}
+
+/* ----------------------------------------------------------------------
+   per-atom coefficients of the force and the energy phi_i of atom i, for the
+   list entries [iifrom, iito); the energy of these atoms is added to energy
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::coefficients_range(int iifrom, int iito, double &energy)
+{
+  const int *ilist = list->ilist;
+  double *arho = atom->rho_flag ? atom->rho : nullptr;    // atom_style sph
+  const int fric = friction_flag;
+
+  double esum = 0.0;
+  for (int ii = iifrom; ii < iito; ii++) {
+    const int i = ilist[ii];
+    const double r = rho[i];
     double df;
-    const double f = fe.eval(r, df);
+    const double f = fe.eval(r, df) - pb;    // background pressure: f - P0, p + P0
     const double p = r * df - f;
     const double g2 = grad[i][0] * grad[i][0] + grad[i][1] * grad[i][1] + grad[i][2] * grad[i][2];
-    const double m = rmass[i];
+    const double m = mass[i];
     const double ir = 1.0 / r;
     acoef[i] = m * (p - 0.5 * kappa * g2) * ir * ir;
     const double hk = kappa * m * ir;
@@ -302,48 +444,74 @@ void PairSPHKorteweg::coefficients(int /*eflag*/)
     hvec[i][1] = hk * grad[i][1];
     hvec[i][2] = hk * grad[i][2];
     phi[i] = m * (f + 0.5 * kappa * g2) * ir;
-    if (friction_flag) eta_at[i] = visc.eval(r);
+    if (fric) eta_at[i] = visc.eval(r);
+    rho_out[i] = r;
+    if (arho) arho[i] = r;
+    esum += phi[i];
+    if (eflag_atom) eatom[i] += phi[i];
   }
-
-  if (eflag_either) {
-    for (int i = 0; i < nlocal; i++) {
-      if (eflag_global) eng_vdwl += phi[i];
-      if (eflag_atom) eatom[i] += phi[i];
-    }
-  }
+  energy += esum;
 }
 
 /* ----------------------------------------------------------------------
-   pass 2: pair forces
-   EVTALLY: pairwise virial tally (newton off, or per-atom virial requested)
-   NEWTON: newton_pair; FRICTION: eta given; NOISE: kT > 0; SPLIT: keep parts
+   pass 2 for list entries [iifrom, iito): the variant with only the terms in use
+   (24 instantiations: noise implies friction; no friction or noise while minimizing)
 ------------------------------------------------------------------------- */
 
-template <int EVTALLY, int NEWTON, int FRICTION, int NOISE, int SPLIT>
-void PairSPHKorteweg::force_pass()
+void PairSPHKorteweg::dispatch_force(int iifrom, int iito, Accum &acc)
+{
+  const int evt = vflag_either ? 1 : 0;
+  const int newton = force->newton_pair ? 1 : 0;
+  const int minimizing = update->whichflag == 2;
+  const int frmode = (!friction_flag || minimizing) ? 0 : (kT > 0.0 ? 2 : 1);
+  const int split = split_flag;
+  const int key = ((evt * 2 + newton) * 3 + frmode) * 2 + split;
+
+#define SPHK_CASE(E, N, F, S)                                                                   \
+  case ((E * 2 + N) * 3 + F) * 2 + S:                                                          \
+    force_range<E, N, F, S>(iifrom, iito, acc);                                                \
+    break;
+#define SPHK_CASE_S(E, N, F) SPHK_CASE(E, N, F, 0) SPHK_CASE(E, N, F, 1)
+#define SPHK_CASE_F(E, N) SPHK_CASE_S(E, N, 0) SPHK_CASE_S(E, N, 1) SPHK_CASE_S(E, N, 2)
+  switch (key) {
+    SPHK_CASE_F(0, 0)
+    SPHK_CASE_F(0, 1)
+    SPHK_CASE_F(1, 0)
+    SPHK_CASE_F(1, 1)
+    default:
+      error->one(FLERR, "Pair sph/korteweg: internal error, no force variant {}", key);
+  }
+#undef SPHK_CASE_F
+#undef SPHK_CASE_S
+#undef SPHK_CASE
+}
+
+/* ----------------------------------------------------------------------
+   pair forces
+   EVTALLY: pairwise virial tally (newton off, or per-atom virial requested)
+   NEWTON: newton_pair; FRMODE: 0 none, 1 friction, 2 friction + noise;
+   SPLIT: keep the parts
+------------------------------------------------------------------------- */
+
+template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT>
+void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 {
   double **x = atom->x;
   double **v = atom->v;
-  double **f = atom->f;
-  double *rmass = atom->rmass;
   tagint *tag = atom->tag;
   const int nlocal = atom->nlocal;
-  const int nall = nlocal + atom->nghost;
   const int dim = domain->dimension;
-
-  if (SPLIT) {
-    const int n = NEWTON ? nall : nlocal;
-    for (int i = 0; i < n; i++) {
-      fcons[i][0] = fcons[i][1] = fcons[i][2] = 0.0;
-      ffric[i][0] = ffric[i][1] = ffric[i][2] = 0.0;
-      mu[i] = 0.0;
-    }
-    // explicit part and self term of dF_h/dm_i
-    for (int i = 0; i < nlocal; i++) mu[i] = phi[i] / rmass[i] + acoef[i] * w0;
-  }
-
-  const int inum = list->inum;
   const int *ilist = list->ilist;
+  constexpr int FRICTION = FRMODE >= 1;
+  constexpr int NOISE = FRMODE == 2;
+
+  double(*f)[3] = acc.f;
+  double(*fc)[3] = acc.fc;
+  double(*ffr)[3] = acc.ff;
+  double *amu = acc.mu;
+  double(*va)[6] = acc.vatom;
+  const int vglobal = vflag_global, vatomf = vflag_atom && va;
+  double vir[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 
   // friction tensor alpha I + beta e e with alpha = 1, beta = d + 2 (see doc)
   const double alpha = 1.0, beta = dim + 2.0;
@@ -352,26 +520,28 @@ void PairSPHKorteweg::force_pass()
   const uint64_t useed = (uint64_t) seed;
   const uint64_t step = (uint64_t) update->ntimestep;
 
-  for (int ii = 0; ii < inum; ii++) {
+  for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
-    const double mi = rmass[i];
+    const double mi = mass[i];
     const double ai = acoef[i];
     const double hix = hvec[i][0], hiy = hvec[i][1], hiz = hvec[i][2];
     const double rhoi = rho[i];
     const double etai = FRICTION ? eta_at[i] : 0.0;
     double fxi = 0.0, fyi = 0.0, fzi = 0.0;
+    double fcxi = 0.0, fcyi = 0.0, fczi = 0.0;
     double fdxi = 0.0, fdyi = 0.0, fdzi = 0.0;
     double mui = 0.0;
-    const int kend = pair_first[ii + 1];
+    const bigint kend = pair_last[ii];
 
     // the pairs of atom i within the cutoff and their kernel values, from pass 1
-    for (int k = pair_first[ii]; k < kend; k++) {
+    for (bigint k = pair_first[ii]; k < kend; k++) {
       const int j = pair_j[k];
       const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
       const double rsq = dx * dx + dy * dy + dz * dz;
       const double w = pair_w[k];
-      const double mj = rmass[j];
+      const double mj = mass[j];
+      const bool jown = NEWTON || j < nlocal;
 
       // conservative pair force on i (antisymmetric): with u = m_j h_i - m_i h_j,
       // F = [ g1 (a_i m_j + a_j m_i) - g2 (r.u) ] r + g1 u   (g1 = -W'/r; for the
@@ -390,7 +560,7 @@ void PairSPHKorteweg::force_pass()
 
       if (SPLIT) {
         mui += acoef[j] * w + cu * (hvec[j][0] * dx + hvec[j][1] * dy + hvec[j][2] * dz);
-        if (NEWTON || j < nlocal) mu[j] += ai * w - cu * (hix * dx + hiy * dy + hiz * dz);
+        if (jown) amu[j] += ai * w - cu * (hix * dx + hiy * dy + hiz * dz);
       }
 
       if (FRICTION) {
@@ -408,10 +578,10 @@ void PairSPHKorteweg::force_pass()
           fdxi += fdx;
           fdyi += fdy;
           fdzi += fdz;
-          if (NEWTON || j < nlocal) {
-            ffric[j][0] -= fdx;
-            ffric[j][1] -= fdy;
-            ffric[j][2] -= fdz;
+          if (jown) {
+            ffr[j][0] -= fdx;
+            ffr[j][1] -= fdy;
+            ffr[j][2] -= fdz;
           }
         }
 
@@ -439,38 +609,74 @@ void PairSPHKorteweg::force_pass()
       fyi += fy;
       fzi += fz;
       if (SPLIT) {
-        fcons[i][0] += fcx;
-        fcons[i][1] += fcy;
-        fcons[i][2] += fcz;
+        fcxi += fcx;
+        fcyi += fcy;
+        fczi += fcz;
       }
-      if (NEWTON || j < nlocal) {
+      if (jown) {
         f[j][0] -= fx;
         f[j][1] -= fy;
         f[j][2] -= fz;
         if (SPLIT) {
-          fcons[j][0] -= fcx;
-          fcons[j][1] -= fcy;
-          fcons[j][2] -= fcz;
+          fc[j][0] -= fcx;
+          fc[j][1] -= fcy;
+          fc[j][2] -= fcz;
         }
       }
-      if (EVTALLY) ev_tally_xyz(i, j, nlocal, NEWTON, 0.0, 0.0, fx, fy, fz, dx, dy, dz);
+      if (EVTALLY) {
+        // the tally of Pair::ev_tally_xyz (evdwl = ecoul = 0)
+        const double v0 = dx * fx, v1 = dy * fy, v2 = dz * fz;
+        const double v3 = dx * fy, v4 = dx * fz, v5 = dy * fz;
+        if (vglobal) {
+          const double s = NEWTON ? 1.0 : 0.5 * ((i < nlocal) + (j < nlocal));
+          vir[0] += s * v0;
+          vir[1] += s * v1;
+          vir[2] += s * v2;
+          vir[3] += s * v3;
+          vir[4] += s * v4;
+          vir[5] += s * v5;
+        }
+        if (vatomf) {
+          if (NEWTON || i < nlocal) {
+            va[i][0] += 0.5 * v0;
+            va[i][1] += 0.5 * v1;
+            va[i][2] += 0.5 * v2;
+            va[i][3] += 0.5 * v3;
+            va[i][4] += 0.5 * v4;
+            va[i][5] += 0.5 * v5;
+          }
+          if (jown) {
+            va[j][0] += 0.5 * v0;
+            va[j][1] += 0.5 * v1;
+            va[j][2] += 0.5 * v2;
+            va[j][3] += 0.5 * v3;
+            va[j][4] += 0.5 * v4;
+            va[j][5] += 0.5 * v5;
+          }
+        }
+      }
     }
     f[i][0] += fxi;
     f[i][1] += fyi;
     f[i][2] += fzi;
     if (SPLIT) {
-      ffric[i][0] += fdxi;
-      ffric[i][1] += fdyi;
-      ffric[i][2] += fdzi;
-      mu[i] += mui;
+      fc[i][0] += fcxi;
+      fc[i][1] += fcyi;
+      fc[i][2] += fczi;
+      ffr[i][0] += fdxi;
+      ffr[i][1] += fdyi;
+      ffr[i][2] += fdzi;
+      amu[i] += mui;
     }
   }
+  for (int k = 0; k < 6; k++) acc.virial[k] += vir[k];
 }
 
 /* ----------------------------------------------------------------------
    pair_style sph/korteweg sigma S kappa K fe doublewell A rv rl | fe vdw kT a b
-                           [cutoff rc] [eta ev el] [etarho r1 r2] [temp kT seed N]
-                           [split yes|no]
+                           [cutoff rc] [kernel gaussian|tapered] [eta ev el]
+                           [etarho r1 r2] [temp kT seed N] [pb P0] [split yes|no]
+   each keyword at most once
 ------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::settings(int narg, char **arg)
@@ -483,10 +689,12 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   seed = 0;
   split_flag = 0;
   taper_flag = 0;
+  pb = 0.0;
   fe = FreeEnergy();
   visc = Viscosity();
-  int have_fe = 0, have_etarho = 0, have_seed = 0;
+  int have_fe = 0, have_etarho = 0, have_cutoff = 0;
   double eta1 = 0.0, eta2 = 0.0, er1 = 0.0, er2 = 0.0;
+  std::string seen = " ";
 
   auto need = [&](int iarg, int n, const char *kw) {
     if (iarg + n >= narg)
@@ -496,6 +704,9 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   int iarg = 0;
   while (iarg < narg) {
     const std::string kw = arg[iarg];
+    if (seen.find(" " + kw + " ") != std::string::npos)
+      error->all(FLERR, "Pair style sph/korteweg: keyword '{}' given twice", kw);
+    seen += kw + " ";
     if (kw == "sigma") {
       need(iarg, 1, "sigma");
       sigma = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
@@ -554,6 +765,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     } else if (kw == "cutoff") {
       need(iarg, 1, "cutoff");
       cut_global = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      have_cutoff = 1;
       iarg += 2;
     } else if (kw == "eta") {
       need(iarg, 2, "eta");
@@ -586,7 +798,6 @@ void PairSPHKorteweg::settings(int narg, char **arg)
       if (seed <= 0)
         error->all(FLERR, "Pair style sph/korteweg: seed = {} must be a positive integer",
                    arg[iarg + 3]);
-      have_seed = 1;
       iarg += 4;
     } else if (kw == "kernel") {
       need(iarg, 1, "kernel");
@@ -598,6 +809,10 @@ void PairSPHKorteweg::settings(int narg, char **arg)
       else
         error->all(FLERR, "Pair style sph/korteweg: unknown kernel '{}' (use gaussian or tapered)",
                    kind);
+      iarg += 2;
+    } else if (kw == "pb") {
+      need(iarg, 1, "pb");
+      pb = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
       iarg += 2;
     } else if (kw == "split") {
       need(iarg, 1, "split");
@@ -612,13 +827,12 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   if (!have_fe)
     error->all(FLERR, "Pair style sph/korteweg: missing 'fe doublewell A rho_v rho_l' "
                       "(or 'fe vdw kT a b')");
-  if (cut_global < 0.0) cut_global = 3.0 * sigma;
-  if (cut_global <= sigma)
+  if (!have_cutoff) cut_global = 3.0 * sigma;
+  if (!(cut_global > sigma))
     error->all(FLERR, "Pair style sph/korteweg: cutoff = {} must be larger than sigma = {}",
                cut_global, sigma);
   if (kT > 0.0 && !friction_flag)
     error->all(FLERR, "Pair style sph/korteweg: noise (temp {}) needs friction: add 'eta'", kT);
-  (void) have_seed;
 
   if (friction_flag) {
     if (!have_etarho) {
@@ -640,17 +854,9 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     visc.r2 = er2;
     visc.etamin = eta1 < eta2 ? eta1 : eta2;
   }
+  warned_energy = warned_min = 0;
 
-  // per-atom storage readable from Python (extract_atom "d_sphk_rho", "d2_sphk_fc", ...),
-  // allocated by add_custom() at the current atom->nmax
-  int flag, cols;
-  custom_nmax = atom->nmax;
-  if (atom->find_custom("sphk_rho", flag, cols) < 0) atom->add_custom("sphk_rho", 1, 0);
-  if (split_flag) {
-    if (atom->find_custom("sphk_fc", flag, cols) < 0) atom->add_custom("sphk_fc", 1, 3);
-    if (atom->find_custom("sphk_ff", flag, cols) < 0) atom->add_custom("sphk_ff", 1, 3);
-    if (atom->find_custom("sphk_mu", flag, cols) < 0) atom->add_custom("sphk_mu", 1, 0);
-  }
+  make_storage();
 }
 
 /* ---------------------------------------------------------------------- */
@@ -666,36 +872,54 @@ void PairSPHKorteweg::allocate()
 }
 
 /* ----------------------------------------------------------------------
-   pair_coeff * *   (one set of parameters for all types)
+   pair_coeff I J   (no values: the parameters are those of pair_style;
+   I, J may be ranges or * as in every LAMMPS pair style)
 ------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::coeff(int narg, char **arg)
 {
   if (narg != 2)
-    error->all(FLERR, "Pair style sph/korteweg takes 'pair_coeff * *' with no other values "
+    error->all(FLERR, "Pair style sph/korteweg takes 'pair_coeff I J' with no other values "
                       "(all parameters are in pair_style)");
   if (!allocated) allocate();
-  if (strcmp(arg[0], "*") != 0 || strcmp(arg[1], "*") != 0)
-    error->all(FLERR, "Pair style sph/korteweg: use 'pair_coeff * *', not '{} {}'", arg[0],
-               arg[1]);
-  const int n = atom->ntypes;
-  for (int i = 1; i <= n; i++)
-    for (int j = i; j <= n; j++) setflag[i][j] = 1;
+  int ilo, ihi, jlo, jhi;
+  utils::bounds(FLERR, arg[0], 1, atom->ntypes, ilo, ihi, error);
+  utils::bounds(FLERR, arg[1], 1, atom->ntypes, jlo, jhi, error);
+  int count = 0;
+  for (int i = ilo; i <= ihi; i++)
+    for (int j = (jlo > i ? jlo : i); j <= jhi; j++) {
+      setflag[i][j] = 1;
+      count++;
+    }
+  if (count == 0) error->all(FLERR, "Pair style sph/korteweg: pair_coeff {} {} sets no pair", arg[0], arg[1]);
+  make_storage();
 }
 
 /* ---------------------------------------------------------------------- */
 
 void PairSPHKorteweg::init_style()
 {
-  if (!atom->rmass_flag)
-    error->all(FLERR, "Pair style sph/korteweg needs per-atom masses (rmass): use e.g. "
-                      "'fix ID all property/atom rmass ghost yes' or an atom style with rmass");
+  if (!atom->rmass_flag && !atom->mass_setflag)
+    error->all(FLERR, "Pair style sph/korteweg needs masses: per-atom rmass (e.g. "
+                      "'fix ID all property/atom rmass ghost yes') or per-type masses");
+  if (!atom->rmass_flag) {
+    for (int t = 1; t <= atom->ntypes; t++)
+      if (!atom->mass_setflag[t])
+        error->all(FLERR, "Pair style sph/korteweg: the mass of type {} is not set", t);
+  }
   if (friction_flag && !comm->ghost_velocity)
     error->all(FLERR, "Pair style sph/korteweg with friction (eta) needs ghost velocities: "
                       "add 'comm_modify vel yes'");
-  if (kT > 0.0 && update->dt <= 0.0)
+  const int minimizing = update->whichflag == 2;
+  if (kT > 0.0 && !minimizing && update->dt <= 0.0)
     error->all(FLERR, "Pair style sph/korteweg: noise needs a positive timestep, got {}",
                update->dt);
+  if (kT > 0.0 && !minimizing && update->integrate_style &&
+      utils::strmatch(update->integrate_style, "^respa"))
+    error->all(FLERR, "Pair style sph/korteweg: the pair noise (temp) needs run_style verlet "
+                      "(its amplitude uses the outer timestep)");
+  if (comm->me == 0 && (offset_flag || tail_flag))
+    error->warning(FLERR, "Pair style sph/korteweg: pair_modify shift and tail have no effect");
 
   const int dim = domain->dimension;
   kern.init(dim, sigma, cut_global, taper_flag);
@@ -704,7 +928,37 @@ void PairSPHKorteweg::init_style()
   inv_s2 = 1.0 / (sigma * sigma);
   cutsq_global = cut_global * cut_global;
 
+  make_storage();
+  energy_warnings();
   neighbor->add_request(this);
+}
+
+/* ----------------------------------------------------------------------
+   one-time warnings for settings that cannot conserve the energy
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::energy_warnings()
+{
+  if (comm->me != 0) return;
+  const int minimizing = update->whichflag == 2;
+  if (minimizing && friction_flag && !warned_min) {
+    error->warning(FLERR, "Pair style sph/korteweg: friction{} off during minimization (the "
+                          "minimizer needs the gradient of the energy F_h)",
+                   kT > 0.0 ? " and noise are" : " is");
+    warned_min = 1;
+  }
+  if (taper_flag || minimizing || warned_energy) return;
+  int integrating = 0;
+  for (auto &ifix : modify->get_fix_list())
+    if (ifix->time_integrate) integrating = 1;
+  if (!integrating) return;
+  const double q2 = cut_global * cut_global / (sigma * sigma);
+  error->warning(FLERR,
+                 "Pair style sph/korteweg: the cut Gaussian kernel jumps by {:.3g} of its peak "
+                 "at the cutoff, so F_h + kinetic energy is not conserved in dynamics (a drift "
+                 "that does not shrink with the timestep); 'kernel tapered' conserves it",
+                 std::exp(-q2));
+  warned_energy = 1;
 }
 
 /* ---------------------------------------------------------------------- */
@@ -714,6 +968,108 @@ double PairSPHKorteweg::init_one(int, int)
   return cut_global;
 }
 
+/* ----------------------------------------------------------------------
+   restart: the pair_style settings and which type pairs are set
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::write_restart(FILE *fp)
+{
+  write_restart_settings(fp);
+  for (int i = 1; i <= atom->ntypes; i++)
+    for (int j = i; j <= atom->ntypes; j++) fwrite(&setflag[i][j], sizeof(int), 1, fp);
+}
+
+void PairSPHKorteweg::read_restart(FILE *fp)
+{
+  read_restart_settings(fp);
+  allocate();
+  const int me = comm->me;
+  for (int i = 1; i <= atom->ntypes; i++)
+    for (int j = i; j <= atom->ntypes; j++) {
+      if (me == 0) utils::sfread(FLERR, &setflag[i][j], sizeof(int), 1, fp, nullptr, error);
+      MPI_Bcast(&setflag[i][j], 1, MPI_INT, 0, world);
+    }
+  make_storage();
+}
+
+void PairSPHKorteweg::write_restart_settings(FILE *fp)
+{
+  // layout version, then the doubles and the ints in a fixed order
+  const int version = 1;
+  const double d[13] = {sigma,   kappa,    cut_global, fe.A,      fe.rv,     fe.rl,   fe.kT,
+                        fe.a,    fe.b,     kT,         visc.eta1, visc.eta2, pb};
+  const double dv[3] = {visc.r1, visc.r2, visc.etamin};
+  const int n[6] = {fe.model, friction_flag, seed, split_flag, taper_flag, 0};
+  fwrite(&version, sizeof(int), 1, fp);
+  fwrite(d, sizeof(double), 13, fp);
+  fwrite(dv, sizeof(double), 3, fp);
+  fwrite(n, sizeof(int), 6, fp);
+  fwrite(&offset_flag, sizeof(int), 1, fp);
+  fwrite(&tail_flag, sizeof(int), 1, fp);
+}
+
+void PairSPHKorteweg::read_restart_settings(FILE *fp)
+{
+  int version = 0;
+  double d[13], dv[3];
+  int n[6];
+  if (comm->me == 0) {
+    utils::sfread(FLERR, &version, sizeof(int), 1, fp, nullptr, error);
+    if (version != 1)
+      error->one(FLERR, "Pair sph/korteweg: restart settings of layout {} not understood",
+                 version);
+    utils::sfread(FLERR, d, sizeof(double), 13, fp, nullptr, error);
+    utils::sfread(FLERR, dv, sizeof(double), 3, fp, nullptr, error);
+    utils::sfread(FLERR, n, sizeof(int), 6, fp, nullptr, error);
+    utils::sfread(FLERR, &offset_flag, sizeof(int), 1, fp, nullptr, error);
+    utils::sfread(FLERR, &tail_flag, sizeof(int), 1, fp, nullptr, error);
+  }
+  MPI_Bcast(d, 13, MPI_DOUBLE, 0, world);
+  MPI_Bcast(dv, 3, MPI_DOUBLE, 0, world);
+  MPI_Bcast(n, 6, MPI_INT, 0, world);
+  MPI_Bcast(&offset_flag, 1, MPI_INT, 0, world);
+  MPI_Bcast(&tail_flag, 1, MPI_INT, 0, world);
+  sigma = d[0];
+  kappa = d[1];
+  cut_global = d[2];
+  fe = FreeEnergy();
+  fe.A = d[3];
+  fe.rv = d[4];
+  fe.rl = d[5];
+  fe.kT = d[6];
+  fe.a = d[7];
+  fe.b = d[8];
+  kT = d[9];
+  visc.eta1 = d[10];
+  visc.eta2 = d[11];
+  pb = d[12];
+  visc.r1 = dv[0];
+  visc.r2 = dv[1];
+  visc.etamin = dv[2];
+  fe.model = n[0];
+  friction_flag = n[1];
+  seed = n[2];
+  split_flag = n[3];
+  taper_flag = n[4];
+  warned_energy = warned_min = 0;
+}
+
+/* ----------------------------------------------------------------------
+   data files and write_coeff: the type pairs this style covers, no values
+   (read_data then issues 'pair_coeff I I' / 'pair_coeff I J')
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::write_data(FILE *fp)
+{
+  for (int i = 1; i <= atom->ntypes; i++) fprintf(fp, "%d\n", i);
+}
+
+void PairSPHKorteweg::write_data_all(FILE *fp)
+{
+  for (int i = 1; i <= atom->ntypes; i++)
+    for (int j = i; j <= atom->ntypes; j++) fprintf(fp, "%d %d\n", i, j);
+}
+
 /* ---------------------------------------------------------------------- */
 
 int PairSPHKorteweg::pack_forward_comm(int n, int *list, double *buf, int /*pbc_flag*/,
@@ -721,8 +1077,7 @@ int PairSPHKorteweg::pack_forward_comm(int n, int *list, double *buf, int /*pbc_
 {
   int m = 0;
   if (comm_stage == COMM_MASS) {
-    double *rmass = atom->rmass;
-    for (int k = 0; k < n; k++) buf[m++] = rmass[list[k]];
+    for (int k = 0; k < n; k++) buf[m++] = mass[list[k]];
   } else {
     for (int k = 0; k < n; k++) {
       const int j = list[k];
@@ -741,9 +1096,9 @@ void PairSPHKorteweg::unpack_forward_comm(int n, int first, double *buf)
   int m = 0;
   const int last = first + n;
   if (comm_stage == COMM_MASS) {
-    double *rmass = atom->rmass;
-    for (int i = first; i < last; i++) rmass[i] = buf[m++];
+    for (int i = first; i < last; i++) mass[i] = buf[m++];
   } else {
+    double *arho = atom->rho_flag ? atom->rho : nullptr;
     for (int i = first; i < last; i++) {
       acoef[i] = buf[m++];
       hvec[i][0] = buf[m++];
@@ -751,6 +1106,7 @@ void PairSPHKorteweg::unpack_forward_comm(int n, int first, double *buf)
       hvec[i][2] = buf[m++];
       rho[i] = buf[m++];
       if (friction_flag) eta_at[i] = visc.eval(rho[i]);
+      if (arho) arho[i] = rho[i];
     }
   }
 }
@@ -809,8 +1165,9 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
 
 double PairSPHKorteweg::memory_usage()
 {
-  return (double) nmax * 9 * sizeof(double) + (double) maxpair * (sizeof(int) + sizeof(double)) +
-      (double) maxfirst * sizeof(int) + Pair::memory_usage();
+  return (double) nmax * 12 * sizeof(double) +
+      (double) maxpair * (sizeof(int) + sizeof(double)) +
+      (double) maxfirst * 2 * sizeof(bigint) + Pair::memory_usage();
 }
 
 /* ---------------------------------------------------------------------- */
@@ -822,9 +1179,11 @@ void *PairSPHKorteweg::extract(const char *str, int &dim)
   if (strcmp(str, "kappa") == 0) return (void *) &kappa;
   if (strcmp(str, "cutoff") == 0) return (void *) &cut_global;
   if (strcmp(str, "wnorm") == 0) return (void *) &wnorm;
+  if (strcmp(str, "pb") == 0) return (void *) &pb;
   return nullptr;
 }
 
+// per-atom arrays for fix pair (e.g. 'fix ID all pair 1 sph/korteweg rho 0')
 void *PairSPHKorteweg::extract_peratom(const char *str, int &ncol)
 {
   if (strcmp(str, "rho") == 0) {
@@ -834,6 +1193,10 @@ void *PairSPHKorteweg::extract_peratom(const char *str, int &ncol)
   if (strcmp(str, "grad_rho") == 0) {
     ncol = 3;
     return (void *) grad;
+  }
+  if (strcmp(str, "mass") == 0) {
+    ncol = 0;
+    return (void *) mass;
   }
   if (split_flag && strcmp(str, "f_conservative") == 0) {
     ncol = 3;

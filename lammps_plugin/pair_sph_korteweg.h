@@ -23,6 +23,13 @@ class PairSPHKorteweg : public Pair {
   void init_style() override;
   double init_one(int, int) override;
 
+  void write_restart(FILE *) override;
+  void read_restart(FILE *) override;
+  void write_restart_settings(FILE *) override;
+  void read_restart_settings(FILE *) override;
+  void write_data(FILE *) override;
+  void write_data_all(FILE *) override;
+
   int pack_forward_comm(int, int *, double *, int, int *) override;
   void unpack_forward_comm(int, int, double *) override;
   int pack_reverse_comm(int, int, double *) override;
@@ -32,8 +39,20 @@ class PairSPHKorteweg : public Pair {
   void *extract(const char *, int &) override;
   void *extract_peratom(const char *, int &) override;
 
+  // where one thread (or the serial style) accumulates its contributions
+  struct Accum {
+    double *rho;              // pass 1: density
+    double (*grad)[3];        // pass 1: density gradient
+    double (*f)[3];           // pass 2: force
+    double (*fc)[3];          // split: conservative force
+    double (*ff)[3];          // split: friction force
+    double *mu;               // split: dF_h/dm
+    double (*vatom)[6];       // per-atom virial (or nullptr)
+    double virial[6];         // global virial
+  };
+
  protected:
-  // parameters
+  // parameters (pair_style arguments)
   double sigma, kappa, cut_global;
   SPHK::FreeEnergy fe;
   SPHK::Viscosity visc;
@@ -42,41 +61,59 @@ class PairSPHKorteweg : public Pair {
   int seed;
   int split_flag;        // keep F^C, friction and mu in separate per-atom arrays
   int taper_flag;        // kernel tapered (C^2 at the cutoff) instead of the cut Gaussian
+  double pb;             // background pressure P0 added to p (f -> f - P0)
 
   // derived
   SPHK::Kernel kern;
   double wnorm, w0, inv_s2, cutsq_global;    // kernel constant c, W(0), 1/sigma^2, rc^2
+  int warned_energy, warned_min;
 
-  // per-atom arrays (local + ghost)
+  // pair-owned per-atom work arrays (local + ghost), sized atom->nmax as in pair eam
   int nmax;
-  int custom_nmax;    // allocated length of the custom atom arrays below
+  double *mass;       // m_i (rmass, or the per-type mass)
   double *rho;        // density rho_i
   double **grad;      // density gradient g_i
-  double *acoef;      // a_i = m_i (p - kappa |g|^2/2) / rho_i^2
+  double *acoef;      // a_i = m_i (p + P0 - kappa |g|^2/2) / rho_i^2
   double **hvec;      // h_i = kappa m_i g_i / rho_i
   double *eta_at;     // eta(rho_i)
-  double *phi;        // m_i [f/rho + kappa |g|^2/(2 rho)]  (energy of atom i)
+  double *phi;        // m_i [(f - P0)/rho + kappa |g|^2/(2 rho)]  (energy of atom i)
+
+  // output per-atom arrays readable by name (d_sphk_rho, d2_sphk_fc, d2_sphk_ff,
+  // d_sphk_mu): custom properties of internal fix property/atom instances, so that
+  // LAMMPS grows, sorts and migrates them with the atoms
+  double *rho_out;
   double **fcons;     // split: conservative force F^C
   double **ffric;     // split: friction force -(R v)
   double *mu;         // split: dF_h/dm_i (chemical potential per unit mass)
+  int own_rho_fix, own_split_fix;
 
   // pairs within the cutoff found by pass 1, reused by pass 2: for the ii-th atom
   // of the list, pair_j[k] and its kernel value pair_w[k] for
-  // pair_first[ii] <= k < pair_first[ii + 1]
-  int maxpair, maxfirst;
+  // pair_first[ii] <= k < pair_last[ii]  (pair_first = prefix sum of numneigh)
+  bigint maxpair;
+  int maxfirst;
   int *pair_j;
   double *pair_w;
-  int *pair_first;
+  bigint *pair_first, *pair_last;
 
   int comm_stage;    // which quantities pack/unpack move
   enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT };
 
   void allocate();
+  void make_storage();
   void grow_peratom();
-  void density_pass();
-  void coefficients(int eflag);
+  void fill_masses();
+  void prepare_pairs();
+  void zero_outputs(int n);
+  void check_densities();
+  void coefficients_range(int iifrom, int iito, double &energy);
+  void density_range(int iifrom, int iito, Accum &acc);
+  void compute_serial_passes();
+  void dispatch_force(int iifrom, int iito, Accum &acc);
+  void energy_warnings();
 
-  template <int EVTALLY, int NEWTON, int FRICTION, int NOISE, int SPLIT> void force_pass();
+  template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT>
+  void force_range(int iifrom, int iito, Accum &acc);
 };
 
 }    // namespace LAMMPS_NS

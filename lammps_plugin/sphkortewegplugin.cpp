@@ -1,21 +1,29 @@
 /* Registration of the styles of this plugin with LAMMPS (plugin API v1/v2).
    LAMMPS auto-loads this library from LAMMPS_PLUGIN_PATH, which the lammps wheel
-   fills from the "lammps.plugins" entry point of the pyworkflow package. */
+   fills from the "lammps.plugins" entry point of the pyworkflow package.
+   SPHK_LAMMPS_VERSION is the version string of the wheel the plugin is built
+   against (CMakeLists.txt reads it from the installed wheel). */
 
 #include "lammpsplugin.h"
 
 #include "fix_shear_forcing.h"
 #include "pair_sph_korteweg.h"
+#include "pair_sph_korteweg_omp.h"
 
 using namespace LAMMPS_NS;
 
 #ifndef SPHK_LAMMPS_VERSION
-#define SPHK_LAMMPS_VERSION "22 Jul 2025"
+#error "SPHK_LAMMPS_VERSION (the LAMMPS version string of the wheel) must be defined by the build"
 #endif
 
 static Pair *pair_sph_korteweg_creator(LAMMPS *lmp)
 {
   return new PairSPHKorteweg(lmp);
+}
+
+static Pair *pair_sph_korteweg_omp_creator(LAMMPS *lmp)
+{
+  return new PairSPHKortewegOMP(lmp);
 }
 
 static Fix *fix_shear_forcing_creator(LAMMPS *lmp, int argc, char **argv)
@@ -35,6 +43,11 @@ extern "C" void lammpsplugin_init(void *lmp, void *handle, void *regfunc)
   plugin.author = "pyworkflow developers";
   plugin.creator.v1 = (lammpsplugin_factory1 *) &pair_sph_korteweg_creator;
   plugin.handle = handle;
+  (*register_plugin)(&plugin, lmp);
+
+  plugin.name = "sph/korteweg/omp";
+  plugin.info = "OpenMP variant of pair style sph/korteweg";
+  plugin.creator.v1 = (lammpsplugin_factory1 *) &pair_sph_korteweg_omp_creator;
   (*register_plugin)(&plugin, lmp);
 
   plugin.style = "fix";

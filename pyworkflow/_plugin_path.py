@@ -41,3 +41,12 @@ def plugin_dir() -> str:
         return os.path.dirname(plugin_library())
     except FileNotFoundError:
         return ""
+
+
+if __name__ == "__main__":  # python -m pyworkflow._plugin_path [--library]
+    import sys
+
+    if sys.argv[1:] == ["--library"]:
+        print(plugin_library())
+    else:
+        print(plugin_dir())

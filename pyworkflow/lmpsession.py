@@ -32,6 +32,9 @@ class PairSettings:
 
     ``fe`` is ``("doublewell", A, rho_v, rho_l)`` or ``("vdw", kT, a, b)``.
     ``eta`` is ``(eta_v, eta_l)`` or None (no friction); ``kT`` > 0 adds noise.
+    ``pb`` is the background pressure P0 (keyword ``pb``: f -> f - P0, so p -> p + P0
+    with the continuum dynamics unchanged; for moving-particle dynamics of the double
+    well); 0 (the default) writes no keyword.
     """
 
     sigma: float
@@ -44,6 +47,7 @@ class PairSettings:
     seed: int = 12345
     split: bool = False
     kernel: str = "gaussian"  # or "tapered" (C^2 at the cutoff)
+    pb: float = 0.0
     extra: str = ""
 
     def command(self) -> str:
@@ -60,6 +64,8 @@ class PairSettings:
             parts.append(f"temp {float(self.kT)!r} seed {int(self.seed)}")
         if self.kernel != "gaussian":
             parts.append(f"kernel {self.kernel}")
+        if self.pb:
+            parts.append(f"pb {float(self.pb)!r}")
         if self.split:
             parts.append("split yes")
         if self.extra:

@@ -56,6 +56,17 @@ def box(rmass=True, vel=True):
         (GOOD + " temp 0.1 seed 5", r"noise \(temp 0.1\) needs friction"),
         (GOOD + " colour blue", r"unknown keyword 'colour'"),
         (GOOD + " sigma abc", r"abc"),
+        # an explicit cutoff is always checked (-1 used to fall back to 3 sigma)
+        (GOOD + " cutoff -1", r"cutoff = -1 must be larger than sigma = 0.6"),
+        (GOOD + " cutoff 0", r"cutoff = 0 must be larger than sigma"),
+        # each keyword once (a repeated one used to take the last value silently)
+        (GOOD + " cutoff 1.8 cutoff 1.2", r"keyword 'cutoff' given twice"),
+        (GOOD + " eta 1 1 eta 2 2", r"keyword 'eta' given twice"),
+        ("sigma 0.6 sigma 0.7 kappa 1.0 fe doublewell 0.5 1.0 3.0", r"keyword 'sigma' given twice"),
+        (GOOD + " fe vdw 1.0 3.0 0.2", r"keyword 'fe' given twice"),
+        (GOOD + " kernel tapered kernel gaussian", r"keyword 'kernel' given twice"),
+        (GOOD + " pb 1 pb 2", r"keyword 'pb' given twice"),
+        (GOOD + " pb", r"'pb' needs 1 value"),
     ],
 )
 def test_bad_pair_style_arguments(args, message):
@@ -71,11 +82,18 @@ def run_setup(L, args=GOOD):
     L.command("run 0")
 
 
-def test_missing_rmass():
-    L = box(rmass=False)
-    with pytest.raises(Exception, match=r"needs per-atom masses \(rmass\)"):
+def test_per_type_masses_without_rmass():
+    """Without rmass (e.g. atom_style atomic or sph) the per-type mass is used: the
+    energy equals that of rmass set to the same value."""
+    energies = []
+    for rmass in (True, False):
+        L = box(rmass=rmass)
+        if rmass:
+            L.command("set group all mass 0.25")
         run_setup(L)
-    L.close()
+        energies.append(L.get_thermo("pe"))
+        L.close()
+    assert energies[1] == pytest.approx(energies[0], rel=1e-14)
 
 
 def test_friction_needs_ghost_velocities():
@@ -85,13 +103,35 @@ def test_friction_needs_ghost_velocities():
     L.close()
 
 
-def test_pair_coeff_takes_only_wildcards():
+def test_pair_coeff_takes_types_and_no_values():
+    """pair_coeff I J (types, ranges or *) with no values; a type left out stops at
+    init with LAMMPS's own message (outside pair hybrid)."""
     L = box()
     L.command(f"pair_style sph/korteweg {GOOD}")
-    with pytest.raises(Exception, match=r"must start with \* \*"):
-        L.command("pair_coeff 1 1")
     with pytest.raises(Exception, match="no other values"):
         L.command("pair_coeff * * 0.5")
+    with pytest.raises(Exception, match="missing argument"):
+        L.command("pair_coeff 1")
+    with pytest.raises(Exception, match=r"out of range|Numeric index"):
+        L.command("pair_coeff 1 3")
+    L.command("pair_coeff 1 1")
+    L.command("run 0")
+    L.close()
+
+
+def test_minimize_with_noise_and_friction_runs():
+    """minimize with temp/eta set: friction and noise are off while minimizing (a
+    warning says so) and the minimizer lowers F_h instead of stopping at once."""
+    L = box()
+    L.command("displace_atoms all random 0.05 0.05 0 123 units box")
+    L.command(f"pair_style sph/korteweg {GOOD} eta 1 1 temp 0.05 seed 3")
+    L.command("pair_coeff * *")
+    L.command("run 0")
+    e0 = L.get_thermo("pe")
+    L.command("minimize 0 1e-8 200 2000")
+    iters = L.extract_global("ntimestep")
+    assert iters > 10
+    assert L.get_thermo("pe") < e0 - 1e-3 * abs(e0)
     L.close()
 
 
