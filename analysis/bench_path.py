@@ -1,68 +1,197 @@
-"""Benchmark of the path search (a script, not a test).
+#!/usr/bin/env python
+"""Benchmark of the path search (a script that prints tables, not a test).
 
-1. One string iteration: wall time of `PathString.step()` against the time LAMMPS
-   spends in that iteration's force evaluations (`run 1 pre no post no` per image),
-   averaged over many iterations of a converged string; prints the Python share.
-2. Time to a converged path of the scene from scratch (`driver.run_path`: geometry,
-   LAMMPS set-up, endpoint relaxation, string), with the split.
+Tables (wall-clock seconds of this machine; every ratio is against a reference
+measured in the same run):
 
-Run:  PYTHONPATH=. .venv/bin/python analysis/bench_path.py [SCENE.toml] [--iters N]
-(machine: whatever runs it; the numbers are wall-clock seconds on one core for LAMMPS)
+1. one string iteration on the main-job scene: LAMMPS (the K-2 force evaluations)
+   against the Python side (remapped rates, tangents, reparametrization, stepper);
+2. time per iteration against the number of particles N (about 2,500, 10,000, 40,000:
+   2D boxes of 25, 50, 100 at spacing 0.5) and against the number of images (16, 32,
+   64), on a linear string between the unrelaxed endpoints (no convergence needed);
+   peak memory per particle-image (resident set of a fresh process for each size);
+3. 1 against 2 MPI ranks (``mpirun -np 2``, images split over the ranks);
+4. time to a converged path, explicit and Anderson steppers, for the main-job scene
+   (``--scenes``: every scene in inputs/scenes/, several minutes each for the large
+   ones), counted also in "image sweeps" = wall time / the LAMMPS time of one sweep of
+   K-2 images.
+
+Usage:  PYTHONPATH=. .venv/bin/python analysis/bench_path.py [--quick] [--scenes]
+(``make bench`` runs it after bench_pair.py).  Run it on an idle machine: another
+process on the same cores changes every number.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import re
+import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
 
 from pyworkflow import driver  # noqa: E402
 from pyworkflow import scene as S  # noqa: E402
-from pyworkflow.string import PathString  # noqa: E402
+from pyworkflow.string import PathString, linear_string  # noqa: E402
 
-DEFAULT = os.path.join(os.path.dirname(HERE), "inputs", "scenes", "droplet-2d-small.toml")
+MAIN = ROOT / "inputs" / "scenes" / "droplet-2d-small.toml"
+
+
+def scene_text(box=None, images=None, **path):
+    text = MAIN.read_text()
+    if box is not None:
+        text = re.sub(r"(?m)^box = .*$", f"box = [{box}, {box}]", text)
+    if images is not None:
+        text = re.sub(r"(?m)^images = .*$", f"images = {images}", text)
+    for k, v in path.items():
+        text = text.replace("[path]\n", f"[path]\n{k} = {v}\n")
+    return text
+
+
+def iteration_time(sc, iters=10):
+    """(wall per iteration, LAMMPS per iteration) of the string iteration on a linear
+    string between the unrelaxed endpoints of ``sc`` (s)."""
+    from pyworkflow import endpoints
+
+    su = driver.setup(sc)
+    try:
+        A, B = endpoints.for_scene(sc)
+        (mA, PA), (mB, PB) = A.initial(sc, su.geometry), B.initial(sc, su.geometry)
+        M, P = linear_string(mA, PA, mB, PB, sc.path.images)
+        fe = su.flow.forces(M[[0, -1]], P[[0, -1]]).free_energy
+        st = PathString(su.flow, M, P, sc.path, *fe)
+        st.step()
+        best_w, best_l = np.inf, np.inf
+        for _ in range(3):
+            l0, t0 = su.engine.lammps_time, time.perf_counter()
+            for _ in range(iters):
+                st.step()
+            best_w = min(best_w, (time.perf_counter() - t0) / iters)
+            best_l = min(best_l, (su.engine.lammps_time - l0) / iters)
+        return best_w, best_l
+    finally:
+        su.close()
+
+
+def child_peak(text, iters):
+    """Peak resident memory (bytes, VmHWM: reset by exec, unlike ru_maxrss) of a fresh
+    process doing ``iters`` iterations."""
+    code = ("import sys; sys.path.insert(0, %r); from analysis.bench_path import "
+            "iteration_time; from pyworkflow import scene as S; "
+            "iteration_time(S.parse(sys.stdin.read()), %d); "
+            "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
+            ) % (str(ROOT), iters)
+    r = subprocess.run([sys.executable, "-c", code], input=text, capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    if r.returncode != 0:
+        raise RuntimeError(r.stderr[-2000:])
+    return int(r.stdout.strip().splitlines()[-1]) * 1024
+
+
+def table_split(quick):
+    sc = S.parse(scene_text())
+    w, lam = iteration_time(sc, 20 if not quick else 5)
+    k = sc.path.images - 2
+    print("Table 1. One string iteration, main-job scene (1,600 particles, 20 images)")
+    print(f"  wall {w * 1e3:.2f} ms; LAMMPS {lam * 1e3:.2f} ms ({k} evaluations, {lam / k * 1e3:.3f} ms "
+          f"each); Python {(w - lam) * 1e3:.2f} ms = {(w - lam) / lam * 100:.0f} % of LAMMPS; "
+          f"iteration / LAMMPS = {w / lam:.2f}")
+    return dict(wall=w, lammps=lam)
+
+
+def table_scaling(quick):
+    print("Table 2. Time per iteration and peak memory against N and K")
+    print("| N | images | wall per iteration [ms] | LAMMPS [ms] | wall per particle-image | peak RSS [MB] | RSS per particle-image [kB] |")
+    print("|---|---|---|---|---|---|---|")
+    rows = []
+    base = child_peak(scene_text(box=10.0, images=3), 1)
+    sizes = [(25.0, 20), (50.0, 20)] + ([] if quick else [(100.0, 20)])
+    sizes += [(20.0, 16), (20.0, 32)] + ([] if quick else [(20.0, 64)])
+    for box, K in sizes:
+        sc = S.parse(scene_text(box=box, images=K))
+        n = int(round(box / sc.particles.spacing)) ** 2
+        w, lam = iteration_time(sc, 3 if box >= 100 else 5)
+        peak = child_peak(scene_text(box=box, images=K), 2)
+        per = w / (n * (K - 2)) * 1e3
+        mem = (peak - base) / (n * K) / 1024
+        rows.append(dict(N=n, K=K, wall=w, lammps=lam, peak=peak, mem_per=mem))
+        print(f"| {n} | {K} | {w * 1e3:.1f} | {lam * 1e3:.1f} | {per * 1e3:.3f} µs | {peak / 2**20:.0f} | {mem:.2f} |",
+              flush=True)
+    return rows
+
+
+def table_ranks():
+    print("Table 3. 1 against 2 MPI ranks, main-job scene, one string iteration")
+    mpirun = Path(sys.executable).parent / "mpirun"
+    code = ("import sys; sys.path.insert(0, %r); from analysis.bench_path import iteration_time, scene_text; "
+            "from pyworkflow import scene as S, parallel; w, l = iteration_time(S.parse(scene_text()), 20); "
+            "c = parallel.world(); print('RES', c.size, w, l) if c.root else None") % str(ROOT)
+    out = {}
+    for np_ in (1, 2):
+        cmd = [sys.executable, "-c", code] if np_ == 1 else [str(mpirun), "-np", "2", sys.executable, "-c", code]
+        r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        line = [x for x in r.stdout.splitlines() if x.startswith("RES")]
+        if not line:
+            print(f"  {np_} rank(s): failed: {r.stderr[-500:]}")
+            return out
+        _, size, w, lam = line[0].split()
+        out[np_] = float(w)
+        print(f"  {np_} rank(s): {float(w) * 1e3:.2f} ms per iteration (LAMMPS on rank 0 {float(lam) * 1e3:.2f} ms)")
+    if 1 in out and 2 in out:
+        print(f"  speed-up on 2 ranks: {out[1] / out[2]:.2f}x")
+    return out
+
+
+def table_converged(paths):
+    print("Table 4. Time to a converged path (whole run: set-up, relaxations, string)")
+    print("| scene | stepper | iterations | barrier | wall [s] | LAMMPS [s] | image sweeps |")
+    print("|---|---|---|---|---|---|---|")
+    rows = []
+    for p in paths:
+        for stepper in ("explicit", "anderson"):
+            text = Path(p).read_text()
+            if "stepper =" in text:
+                text = re.sub(r"(?m)^stepper = .*$", f'stepper = "{stepper}"', text)
+            else:
+                text = text.replace("[path]\n", f'[path]\nstepper = "{stepper}"\n')
+            sc = S.parse(text)
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                su = driver.setup(sc)
+                l0 = su.engine.lammps_time
+                st = driver.run_path(sc, os.path.join(tmp, "p.h5"), quiet=True, su=su)
+                wall = time.perf_counter() - t0
+                lam = su.engine.lammps_time - l0
+                su.close()
+            _, l_sweep = iteration_time(sc, 3)
+            rows.append(dict(scene=sc.name, stepper=stepper, iterations=st.iteration, barrier=st.barrier,
+                             wall=wall, lammps=lam, sweeps=wall / l_sweep, converged=st.converged))
+            print(f"| {sc.name} | {stepper} | {st.iteration}{'' if st.converged else ' (not converged)'} | "
+                  f"{st.barrier:.5g} | {wall:.1f} | {lam:.1f} | {wall / l_sweep:.0f} |", flush=True)
+    return rows
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("scene", nargs="?", default=DEFAULT)
-    ap.add_argument("--iters", type=int, default=100)
+    ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repetitions")
+    ap.add_argument("--scenes", action="store_true", help="table 4 for every scene in inputs/scenes/")
+    ap.add_argument("--json", default=None, help="also write the numbers to this file")
     a = ap.parse_args()
-    sc = S.load(a.scene)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = os.path.join(tmp, "p.h5")
-        t0 = time.perf_counter()
-        su = driver.setup(sc)
-        t_setup = time.perf_counter() - t0
-        eng = su.engine
-        l0 = eng.lammps_time
-        t1 = time.perf_counter()
-        st = driver.run_path(sc, out, quiet=True, su=su)
-        t_path = time.perf_counter() - t1
-        l_path = eng.lammps_time - l0
-        print(f"scene {sc.name}: {su.geometry.n} particles, {sc.path.images} images")
-        print(f"time to converged path: {t_setup + t_path:.1f} s  (set-up {t_setup:.1f} s, "
-              f"endpoints + string {t_path:.1f} s of which LAMMPS {l_path:.1f} s); "
-              f"{st.iteration} iterations, converged {st.converged}, barrier {st.barrier:.5f}")
-        # per-iteration split on the converged string
-        fe = su.flow.forces(st.mass[[0, -1]], st.momentum[[0, -1]]).free_energy
-        ps = PathString(su.flow, st.mass, st.momentum, sc.path, *fe)
-        ps.iteration = st.iteration
-        ps.step()
-        l0, t0 = eng.lammps_time, time.perf_counter()
-        for _ in range(a.iters):
-            ps.step()
-        wall = (time.perf_counter() - t0) / a.iters
-        lam = (eng.lammps_time - l0) / a.iters
-        print(f"one iteration: {wall * 1e3:.2f} ms wall, {lam * 1e3:.2f} ms in LAMMPS "
-              f"({(sc.path.images - 2)} force evaluations, {lam / (sc.path.images - 2) * 1e3:.3f} ms each); "
-              f"Python adds {(wall - lam) / lam * 100:.0f} % (goal: at most 20 %)")
-        su.close()
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
+    res = dict(split=table_split(a.quick), scaling=table_scaling(a.quick), ranks=table_ranks())
+    paths = sorted((ROOT / "inputs" / "scenes").glob("*.toml")) if a.scenes else [MAIN]
+    res["converged"] = table_converged(paths)
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
 
 
 if __name__ == "__main__":

@@ -18,9 +18,8 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.join(ROOT, "tests"))
 
-from conftest import random_config  # noqa: E402
+from pyworkflow.validation import random_config  # noqa: E402
 from pyworkflow.lmpsession import PairSettings, ParticleSystem  # noqa: E402
 
 H = 1e-5

@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-import test_pair_continuum as tc  # noqa: E402
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+import pyworkflow.validation as tc  # noqa: E402
 
 
 def floor_q(q):

@@ -34,8 +34,8 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-import test_validation_fluid as tv  # noqa: E402
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+import pyworkflow.validation as tv  # noqa: E402
 
 from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice  # noqa: E402
 
@@ -82,7 +82,7 @@ def relax_series(box, x, m, pair, times, dt=0.01):
     """(t, F_h, ke, Ly (P_yy - P_xx)/2, nearest-pair distance) at the given times."""
     rows = []
     with ParticleSystem(box=box, positions=x, masses=m, pair=pair, timestep=dt) as s:
-        tv._add_nve(s)
+        tv.add_nve(s)
         s.lmp.command("thermo_style custom step pe ke pxx pyy")
         s.lmp.command("thermo_modify norm no")
         s.lmp.command("run 0 post no")

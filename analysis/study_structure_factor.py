@@ -38,8 +38,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
-import test_validation_fluid as tv  # noqa: E402
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+import pyworkflow.validation as tv  # noqa: E402
 
 from pyworkflow.lmpsession import PairSettings, ParticleSystem  # noqa: E402
 
@@ -86,7 +86,7 @@ def eos_point(rho, m=0.3, n_side=20, kT=0.01, dt=0.02, t_eq=50.0, t_run=600.0, s
     pair = PairSettings(sigma=tv.SIGMA, kappa=tv.KAPPA, fe=tv.DOUBLEWELL, eta=(1.0, 1.0), kT=kT, seed=seed)
     vals = []
     with ParticleSystem(box=(L, L), positions=x, masses=np.full(len(x), m), pair=pair, timestep=dt) as s:
-        tv._add_nve(s)
+        tv.add_nve(s)
         s.lmp.command(f"velocity all create {kT!r} {seed} mom yes rot no dist gaussian")
         s.lmp.command("run 0 post no")
         s.lmp.command(f"run {int(round(t_eq / dt))} pre no post no")

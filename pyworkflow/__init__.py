@@ -10,7 +10,16 @@ does that.  The ``sph/korteweg`` plugin is found by LAMMPS through the
 from __future__ import annotations
 
 import ctypes
+import os
 from importlib import metadata
+
+# Under mpirun every rank is one busy process: keep the numerical libraries to one
+# thread per rank (their idle threads would spin on the cores the other ranks need),
+# unless the user says otherwise.
+if any(os.environ.get(k, "1").isdigit() and int(os.environ.get(k, "1")) > 1
+       for k in ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE")):
+    for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_k, "1")
 
 try:  # the installed distribution's version (pyproject.toml), not a copy of it
     __version__ = metadata.version("pyworkflow")

@@ -9,6 +9,12 @@
 * ``action OUT.h5 [-o OUT.json]``: Freidlin-Wentzell action of a path file against its
   barrier, and the residual of the recipe's adjoint flow at endpoint A
   (:mod:`pyworkflow.action`).
+* ``continuum SCENE.toml [-o OUT.json] [--points-per-width P] [--images K]``: the
+  continuum reference of the scene's physics (:mod:`pyworkflow.continuum`): barrier,
+  F_uniform, F_droplet, F_saddle, grid, wall time;
+* ``refine SCENE.toml [-o OUT.json] [--factors R ...] [--order P] [--relax-tol T]``: the path at two or
+  three resolutions and the Richardson-extrapolated barrier with an error estimate,
+  against the continuum value (:mod:`pyworkflow.refine`).
 
 Exit codes: 0 done; 1 bad input (one line ``error: ...`` naming the key, file or
 option; also an unusable command line); 2 not converged, or interrupted by SIGINT /
@@ -154,7 +160,8 @@ def _check(a):
     print(f"{sc.name}: {sc.dimension}D box {sc.box}, {est.particles} particles "
           f"({pa.lattice}, spacing {pa.spacing}, sigma {pa.sigma}, "
           f"cutoff {pa.rc:.6g}, {pa.kernel} kernel)")
-    print(f"fluid: A {fl.A}, rho_v {fl.rho_v}, rho_l {fl.rho_l}, kappa {fl.kappa}, "
+    params = ", ".join(f"{k} {v:g}" for k, v in fl.free_energy.params.items())
+    print(f"fluid: {fl.model} ({params}), rho_v {fl.rho_v:.6g}, rho_l {fl.rho_l:.6g}, kappa {fl.kappa}, "
           f"rho_mean {fl.rho_mean} (spinodal {fl.spinodal[0]:.4g}), width {fl.width:.4g}, "
           f"tension {fl.tension:.4g}")
     for w in S.advice(sc):
@@ -201,6 +208,92 @@ def _dynamics(a):
     return EXIT_OK
 
 
+def _json_out(path):
+    """An output JSON file that can be written (UserError otherwise)."""
+    from .errors import UserError
+
+    p = os.path.abspath(path)
+    if os.path.isdir(p):
+        raise UserError(f"-o {path} is a directory: give a file name")
+    parent = os.path.dirname(p)
+    if not os.path.isdir(parent):
+        raise UserError(f"output folder {parent} does not exist (create it first)")
+    if not os.access(parent, os.W_OK):
+        raise UserError(f"cannot write in the output folder {parent}")
+
+
+def _continuum(a):
+    import json
+
+    from . import continuum as C
+    from . import scene as S
+
+    sc = S.load(a.scene)
+    S.check_path(sc)
+    if a.output:
+        _json_out(a.output)
+    if not a.points_per_width > 0:
+        from .errors import UserError
+
+        raise UserError(f"--points-per-width must be > 0, got {a.points_per_width}")
+    out = C.reference(sc, points_per_width=a.points_per_width, images=a.images)
+    print(f"{sc.name}: continuum barrier {out['barrier']:.10g} (F_saddle - F_uniform, energy, lj "
+          f"units); F_uniform {out['F_uniform']:.10g}, F_droplet {out['F_droplet']:.10g}, "
+          f"F_saddle {out['F_saddle']:.10g}; grid {'x'.join(map(str, out['grid']['shape']))}, "
+          f"grid error {out.get('grid_error', float('nan')):.1e}; saddle index "
+          f"{out['saddle_index']}, {out['wall_time_total']:.1f} s")
+    if a.output:
+        with open(a.output, "w") as f:
+            json.dump(out, f, indent=1)
+        print(a.output)
+    return EXIT_OK
+
+
+def _refine(a):
+    import json
+
+    from . import refine as RF
+    from . import scene as S
+
+    sc = S.load(a.scene)
+    S.check_path(sc)
+    if a.output:
+        _json_out(a.output)
+    factors = a.factors
+    if factors is not None and not 2 <= len(factors) <= 4:
+        from .errors import UserError
+
+        raise UserError(f"--factors takes two to four refinement factors, got {len(factors)}")
+
+    def show(lv):
+        print(f"  spacing {lv.spacing:.6g} (x{lv.factor:g}, sigma {lv.sigma:.6g}, {lv.particles} "
+              f"particles): barrier {lv.barrier:.6g}, {lv.iterations} iterations, converged "
+              f"{lv.converged}, {lv.wall_time:.1f} s", flush=True)
+
+    if a.relax_tol is not None and not 0 < a.relax_tol < 1:
+        from .errors import UserError
+
+        raise UserError(f"--relax-tol must lie between 0 and 1, got {a.relax_tol}")
+    res = RF.refine(sc, factors=factors, order=a.order, continuum=not a.no_continuum,
+                    quiet=a.quiet, max_iter=a.max_iter, progress=show,
+                    relax_tol=RF.FAST_RELAX_TOL if a.relax_tol is None else a.relax_tol)
+    po = res["order_observed"]
+    print(f"{sc.name}: extrapolated barrier {res['extrapolated']:.6g} +- {res['error_estimate']:.2g} "
+          f"(Richardson, order {res['order']:.3g}, {'observed' if po is not None and a.order is None else 'assumed'}; "
+          f"energy, lj units), {res['wall_time']:.1f} s")
+    if "continuum" in res:
+        c = res["continuum"]
+        print(f"continuum barrier {c['barrier']:.6g}: error of the finest level "
+              f"{res['levels'][-1]['error']:+.3%}, of the extrapolation {res['error_extrapolated']:+.3%}")
+    for w in res["warnings"]:
+        _warn(w)
+    if a.output:
+        with open(a.output, "w") as f:
+            json.dump(res, f, indent=1)
+        print(a.output)
+    return EXIT_OK if all(lv["converged"] for lv in res["levels"]) else EXIT_NOT_CONVERGED
+
+
 def _parser():
     p = _Parser(prog="python -m pyworkflow", description=__doc__,
                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -231,6 +324,27 @@ def _parser():
     w.add_argument("pathfile")
     w.add_argument("-o", "--output", default=None, help="write the per-segment numbers (JSON)")
     w.set_defaults(func=_action)
+    k = sub.add_parser("continuum", help="continuum reference of a scene's physics (JSON)")
+    k.add_argument("scene")
+    k.add_argument("-o", "--output", default=None, help="JSON file")
+    k.add_argument("--points-per-width", type=float, default=4.0,
+                   help="grid points per interface half-width (default 4)")
+    k.add_argument("--images", type=int, default=16, help="images of the continuum string")
+    k.set_defaults(func=_continuum)
+    f = sub.add_parser("refine", help="barrier extrapolated over particle resolutions")
+    f.add_argument("scene")
+    f.add_argument("-o", "--output", default=None, help="JSON file")
+    f.add_argument("--factors", type=float, nargs="+", default=None,
+                   help="refinement factors of the spacing (default: 1 and the smallest of "
+                        "1.25, 4/3, 1.5, 5/3, 2 that fits the box)")
+    f.add_argument("--order", type=float, default=None,
+                   help="assumed order (default: observed with three levels, else 2)")
+    f.add_argument("--max-iter", type=int, default=None, help="override path.max_iter")
+    f.add_argument("--relax-tol", type=float, default=None,
+                   help="path.relax_tol of the levels when larger than the scene's (default 1e-3)")
+    f.add_argument("--no-continuum", action="store_true", help="skip the continuum reference")
+    f.add_argument("--quiet", action="store_true", help="no progress (warnings are still shown)")
+    f.set_defaults(func=_refine)
     return p
 
 
@@ -242,6 +356,14 @@ def main(argv=None):
     from .errors import BlewUp, Interrupted, UserError
 
     provenance.set_command(argv)
+    from .parallel import launched_size
+
+    if launched_size() > 1:
+        # under mpirun: every rank computes, rank 0 alone prints (and writes files)
+        from .parallel import world
+
+        if not world().root:
+            sys.stdout = sys.stderr = open(os.devnull, "w")
     try:
         a = _parser().parse_args(argv)
     except _UsageError as e:

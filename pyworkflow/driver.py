@@ -14,13 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import endpoints, errors, pathfile, progress, resources
-from .engine import FixedEngine, pair_settings
+from . import endpoints, errors, parallel, pathfile, progress, resources
+from .engine import FixedEngine, make_engine
 from .flow import Flow
 from .remap import Geometry
 from .errors import BlewUp, Interrupted, UserError
 from .interrupt import SignalGuard
 from .scene import Scene, advice, check_path
+from .stepper import kind_of, make_stepper
 from .string import PathString, StringStep, linear_string
 
 
@@ -55,13 +56,25 @@ def setup(scene: Scene) -> Setup:
     """Build positions, the Voronoi operators and the LAMMPS engine (once per scene)."""
     g = Geometry.from_scene(scene)
     x = g.positions
-    eng = FixedEngine(scene.box, x, pair_settings(scene), forcing=scene.shear)
+    eng = make_engine(scene, x)
     return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene)), x)
 
 
+def _root() -> bool:
+    return parallel.world().root
+
+
 def _say(msg, quiet):
-    """Messages and warnings: always shown (``quiet`` only hides progress bars)."""
-    print(msg, file=sys.stderr, flush=True)
+    """Messages and warnings: always shown (``quiet`` only hides progress bars), by
+    rank 0 only under mpirun."""
+    if _root():
+        print(msg, file=sys.stderr, flush=True)
+
+
+def _write(out, state):
+    """Write the path file (rank 0 only under mpirun)."""
+    if _root():
+        pathfile.write(out, state)
 
 
 def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
@@ -73,6 +86,8 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
     ``scene`` (default: the setup's) gives the [path] settings.
     """
     sc = su.scene if scene is None else scene
+    if su.engine.ctx.parallel:
+        return _relax_endpoints_parallel(su, quiet, sc)
     pa = sc.path
     dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
     out = {}
@@ -103,12 +118,84 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
     return out
 
 
+def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
+    """The two relaxations side by side under mpirun: B on rank 0, A on rank 1 (each
+    with its own LAMMPS instance), the others wait; the same arithmetic as the serial
+    :func:`relax_endpoints` (A's residual scale is B's initial rate, recomputed on rank
+    1), so the results are the same bit for bit.  Results are broadcast from their
+    owners; an error on an owner is raised on every rank."""
+    ctx = su.engine.ctx
+    pa = sc.path
+    dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
+    flow = Flow(su.geometry, su.engine.local, su.flow.lam)
+    epA, epB = endpoints.for_scene(sc)
+    owner = {"B": 0, "A": 1 % ctx.size}
+    mine = {}
+    for name, ep in (("B", epB), ("A", epA)):
+        if ctx.rank != owner[name]:
+            continue
+        try:
+            m0, P0 = ep.initial(sc, su.geometry)
+            ref = None
+            if name == "A":
+                mB, PB = epB.initial(sc, su.geometry)
+                ref = endpoints.initial_rate(flow, mB, PB)
+            bar = _bar(pa.relax_max_iter, f"relax {name} ({ep.description})", quiet) if ctx.root else None
+            last = [0]
+
+            def prog(it, r, bar=bar, last=last):
+                if bar is not None:
+                    bar.update(it - last[0])
+                    last[0] = it
+                    bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
+
+            m, P, info = endpoints.relax(flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
+                                         patience=endpoints.patience(sc, dt), ref=ref, progress=prog)
+            if bar is not None:
+                bar.close()
+            mine[name] = ("ok", dict(m=m, P=P, info=info, kind=ep.kind))
+        except Exception as e:  # noqa: BLE001 - re-raised on every rank below
+            mine[name] = ("error", e)
+    out = {}
+    for name in ("B", "A"):
+        status, val = ctx.bcast(mine.get(name), root=owner[name])
+        if status == "error":
+            raise val
+        out[name] = val
+        info = val["info"]
+        if info["stop"] != "tolerance":
+            _say(f"endpoint {name}: stopped at the {info['stop']} after {info['iterations']} iterations, "
+                 f"relative residual {info['residual']:.2e} (path.relax_tol = {pa.relax_tol})", quiet)
+    return out
+
+
 def _bar(total, desc, quiet):
-    """A progress bar on a terminal, a periodic status line in a log, None if quiet."""
-    return progress.bar(total, desc, quiet)
+    """A progress bar on a terminal, a periodic status line in a log, None if quiet
+    (and on every rank but 0 under mpirun)."""
+    return progress.bar(total, desc, quiet or not _root())
 
 
-def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref):
+def make_path_stepper(su: Setup, sc: Scene):
+    """The stepper of the string (:func:`pyworkflow.stepper.make_stepper`), in the
+    string's metric over the interior images (masses must stay positive)."""
+    K, n, d = sc.path.images - 2, su.geometry.n, su.geometry.dim
+    w = su.flow.w
+    weights = np.concatenate([np.tile(w, K), su.flow.lam * np.tile(np.repeat(w, d), K)])
+    return make_stepper(sc.path, weights, positive=slice(0, K * n), kind=kind_of(sc))
+
+
+def _pack(M, P):
+    """Interior images as one flat vector (masses first)."""
+    return np.concatenate([M[1:-1].ravel(), P[1:-1].ravel()])
+
+
+def _unpack(v, st: PathString):
+    K2, n = st.M.shape[0] - 2, st.M.shape[1]
+    st.M[1:-1] = v[: K2 * n].reshape(K2, n)
+    st.P[1:-1] = v[K2 * n:].reshape(st.P[1:-1].shape)
+
+
+def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref, stepper=None):
     fl = su.flow
     H, F = step.H, step.F
     kin = fl.kinetic(st.M, st.P)
@@ -121,6 +208,7 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
         saddle_index=step.saddle, residual_A=ends["A"], residual_B=ends["B"],
         method=sc.path.method, climbing=st.climbing, scene=sc.source,
         history={k: list(v) for k, v in hist.items()},
+        stepper=None if stepper is None else stepper.state(),
     )
 
 
@@ -299,34 +387,42 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
     if good is None:  # checkpoint of the relaxed endpoints and the initial string
         good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan)
         good.phase = "relaxed"
-        pathfile.write(out, good)
+        _write(out, good)
         ctx["checkpoint"] = True
+    stepper = make_path_stepper(su, sc)
+    if resume:
+        stepper.restore(old.stepper)
     total = pa.max_iter if max_iter is None else max_iter
     best = min(hist["residual"]) if hist["residual"] else np.inf
     converged = False
     step = None
     last_ck = time.monotonic()
+    sig = None
     bar = _bar(total, f"path {sc.name}", quiet)
     if bar is not None:
         bar.update(min(it0, total))
     try:
         while st.iteration < total:
-            if guard.received is not None:
-                ctx["message"] = (f"interrupted by {errors.signame(guard.received)} at iteration "
+            if sig is not None:  # agreed at the end of the last iteration, checkpoint written
+                ctx["message"] = (f"interrupted by {errors.signame(sig)} at iteration "
                                   f"{st.iteration}: checkpoint written to {out}; continue with --resume")
-                raise Interrupted(guard.received, ctx["message"])
+                raise Interrupted(sig, ctx["message"])
             M_prev, P_prev = st.M.copy(), st.P.copy()
             if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
                     and hist["residual"][-1] < pa.climb_below):
                 st.climbing = True
+                best = np.inf  # the iteration map changes: the residual may jump up
             step = st.step()
+            if stepper.name != "explicit":  # st holds G(x); the stepper picks the next x
+                _unpack(stepper.next(_pack(M_prev, P_prev), _pack(st.M, st.P),
+                                     key=(int(st.climbing), int(step.saddle))), st)
             if ref is None:
                 ref = step.residual if step.residual > 0 else 1.0
             rel = step.residual / ref
             bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
             if bad:
                 st.M, st.P = M_prev, P_prev
-                pathfile.write(out, good)
+                _write(out, good)
                 raise PathDiverged(
                     f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
                     f"smallest mass {np.min(M_prev):.3e}): lower path.dt = {pa.dt}; "
@@ -343,23 +439,25 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
             converged = converged and rel < pa.tol
             if converged:
                 break
-            if (st.iteration % pa.checkpoint_every == 0 or guard.received is not None
+            sig = su.engine.ctx.agree_signal(guard.received)  # every rank stops together
+            if (st.iteration % pa.checkpoint_every == 0 or sig is not None
                     or time.monotonic() - last_ck >= pa.checkpoint_seconds):
-                good = _state(su, sc, st, step, hist, ends, False, ref)
+                good = _state(su, sc, st, step, hist, ends, False, ref, stepper)
                 good.phase = "string"
-                pathfile.write(out, good)
+                _write(out, good)
                 last_ck = time.monotonic()
     finally:
         if bar is not None:
             bar.close()
     # final energies of the state as it is now (after the last update)
     final = _evaluated(st, step.residual if step else np.nan, step.climbing if step else False)
-    res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0)
+    res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0,
+                 None if converged else stepper)
     res.phase = "final"
     finite = all(np.all(np.isfinite(np.asarray(a, dtype=float)))
                  for a in (res.energy, res.vmax, res.mass, res.momentum))
     if not finite:
-        pathfile.write(out, good)
+        _write(out, good)
         raise PathDiverged(f"the string has non-finite energies or velocities after iteration "
                            f"{st.iteration}: lower path.dt = {pa.dt}; last good state "
                            f"(iteration {good.iteration}) kept in {out}")
@@ -373,7 +471,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
                "discretization")
         _warn(f"the converged string has barrier {res.barrier:.3g} <= 0: {why}; written as "
               f"not converged")
-    pathfile.write(out, res)
+    _write(out, res)
     if not converged:
         _warn(f"not converged after {st.iteration} iterations (relative residual "
               f"{res.residual:.2e} > path.tol = {pa.tol}); resume with --resume")

@@ -162,8 +162,17 @@ def patience(scene, dt) -> int:
     return max(500, int(math.ceil(4 * max(scene.box) / (c * dt))))
 
 
+def initial_rate(flow: Flow, m, P):
+    """|b| of the downhill flow at (m, P), as the first step of :func:`relax` computes it
+    (the residual scale of the endpoint relaxations)."""
+    M, PP = m[None, :], P[None]
+    fr = flow.forces(M, PP)
+    bm, bP = flow.rates(M, PP, fr, [1.0])
+    return float(flow.norm(bm, bP)[0])
+
+
 def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500, ref=None,
-          progress=None):
+          progress=None, stepper=None):
     """Downhill flow from (m, P) (explicit Euler, step ``dt``) until |b| <= tol * scale,
     scale = max(|b_0|, ref) (``ref`` lets an already stationary state, such as the
     uniform vapor on a lattice, count as relaxed at once).
@@ -176,6 +185,13 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     iterations before (windows, because |b| is not monotone: sound waves make it dip
     and rebound), or when the drift makes a mass non-positive.  It returns the state
     of smallest |b| after the first window (earlier dips are transients).
+
+    ``stepper``: a :mod:`pyworkflow.stepper` stepper of the explicit step
+    x -> x + dt b(x) (x = the masses and momenta; default: the plain step).  The
+    driver relaxes with the plain step on purpose: it is the physical downhill flow,
+    which only goes to stable states, where an accelerated fixed-point iteration may
+    converge to an unstable stationary point (measured: a subcritical droplet that the
+    downhill flow dissolves is held near the critical nucleus by Anderson mixing).
 
     Returns (m, P, info): info = dict(residual (relative to scale), abs_residual,
     iterations, best_iteration, H (energy), history (|b| per iteration), converged,
@@ -216,13 +232,18 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
         if it == max_iter:
             break
         Mn = M + dt * bm
+        Pn = PP + dt * bP
+        if stepper is not None and stepper.name != "explicit":
+            v = stepper.next(np.concatenate([M.ravel(), PP.ravel()]),
+                             np.concatenate([Mn.ravel(), Pn.ravel()]))
+            Mn, Pn = v[:n].reshape(M.shape), v[n:].reshape(PP.shape)
         if np.any(Mn <= 0):
             if best is not None:
                 stop = "unstable"
                 break
             raise FloatingPointError(f"endpoint relaxation produced a non-positive mass at "
                                      f"iteration {it}; lower path.relax_dt = {dt}")
-        M, PP = Mn, PP + dt * bP
+        M, PP = Mn, Pn
     if best is None:  # stopped before the first window ended
         best = (r, M, PP, fr, it)
     r, M, PP, fr, itb = best

@@ -21,6 +21,22 @@ the seed's recipe "add the extra potential to the Hamiltonian": H = F_h + sum m 
 sum |P|^2/2m, F^C -> F^C + F^ext in both flows (DESIGN.md §4).  ``commands`` lists the
 LAMMPS commands the engine issued after the particle system was built.
 
+The engine role (what :class:`pyworkflow.flow.Flow` and the driver use), shared by the
+implementations:
+
+* ``evaluate_images(M, P, want_mu=False) -> ImageForces`` for K images;
+* ``map_images(func, *arrays)``: ``func`` applied to this process's block of the images
+  (leading axis K) and its results gathered for all K images (arrays, tuples, ImageForces);
+* ``local``: the engine that evaluates this process's images (a :class:`FixedEngine`);
+* ``ctx``: the run context (:mod:`pyworkflow.parallel`), ``n``, ``dim``, ``forcing``,
+  ``calls``, ``lammps_time``, ``close()``.
+
+:class:`FixedEngine` is the serial one (one process, one LAMMPS instance);
+:class:`DistributedEngine` splits the images over the ranks of ``mpirun`` (one LAMMPS
+instance per rank on MPI_COMM_SELF; images in contiguous blocks, results gathered on
+every rank, so the string is replicated bit for bit).  :func:`make_engine` picks one
+from the run context; callers never branch on it.
+
 :meth:`FixedEngine.evaluate_images` maps this over a stack of images; an
 implementation that splits images over MPI ranks (one LAMMPS instance per group)
 only needs to provide the same method.
@@ -64,14 +80,20 @@ def shear_fix_command(shear, fix_id: str = SHEAR_FIX) -> str:
 
 
 def pair_settings(scene, friction=True, noise=False, split=True, extra=""):
-    """PairSettings of a scene (the [fluid] and [particles] tables)."""
+    """PairSettings of a scene (the [fluid] and [particles] tables); ``fe`` and, for
+    models other than the double well, ``etarho`` (the densities of eta_v, eta_l: the
+    binodal) come from the free-energy registry (:mod:`pyworkflow.models`); ``pb`` is
+    the fluid's background pressure (:attr:`pyworkflow.scene.Fluid.background_pressure`)."""
     fl, pa = scene.fluid, scene.particles
+    model = fl.free_energy
     return PairSettings(
         sigma=pa.sigma,
         kappa=fl.kappa,
-        fe=("doublewell", fl.A, fl.rho_v, fl.rho_l),
+        fe=model.fe_args(),
         cutoff=pa.rc,
         eta=tuple(fl.eta) if friction else None,
+        etarho=model.etarho() if friction else None,
+        pb=fl.background_pressure,
         kT=fl.kT if noise else 0.0,
         seed=scene.dynamics.seed,
         split=split,
@@ -121,6 +143,14 @@ class FixedEngine:
         self.calls = 0
         self.lammps_time = 0.0  # wall seconds spent inside LAMMPS force evaluations
         self._cached = None
+        from .parallel import SERIAL
+
+        self.ctx = SERIAL
+        self.local = self
+
+    def map_images(self, func, *arrays):
+        """``func(*arrays)``: one process evaluates every image."""
+        return func(*arrays)
 
     def _views(self):
         """numpy views of LAMMPS's per-atom arrays (no copies).  The particles never
@@ -185,3 +215,69 @@ class FixedEngine:
 
     def close(self):
         self.sys.close()
+
+
+def _gather(ctx, obj, n):
+    """Gather a result of :meth:`DistributedEngine.map_images` (an array with leading
+    axis of the local block, None, a tuple of those, or an ImageForces) for n images."""
+    if obj is None:
+        return None
+    if isinstance(obj, ImageForces):
+        return ImageForces(*(_gather(ctx, getattr(obj, f), n) for f in
+                             ("fc", "ff", "free_energy", "mu", "external", "fext")))
+    if isinstance(obj, tuple):
+        return tuple(_gather(ctx, o, n) for o in obj)
+    return ctx.allgather(obj, n)
+
+
+class DistributedEngine:
+    """Images split over the ranks of ``ctx`` (mpirun): each rank owns a
+    :class:`FixedEngine` (``local``, on MPI_COMM_SELF) for its contiguous block of
+    images (:func:`pyworkflow.parallel.block`); results are gathered on every rank.
+    Each image is evaluated exactly as the serial engine does (same LAMMPS computation
+    on one rank), so the gathered results equal the serial ones bit for bit."""
+
+    def __init__(self, ctx, box, positions, pair: PairSettings, forcing=None):
+        from mpi4py import MPI
+
+        self.ctx = ctx
+        self.local = FixedEngine(box, positions, pair, comm=MPI.COMM_SELF, forcing=forcing)
+        self.n, self.dim, self.forcing = self.local.n, self.local.dim, forcing
+        self.commands = self.local.commands
+
+    @property
+    def calls(self):
+        return self.local.calls
+
+    @property
+    def lammps_time(self):
+        return self.local.lammps_time
+
+    def map_images(self, func, *arrays):
+        from .parallel import block
+
+        K = len(arrays[0])
+        lo, hi = block(K, self.ctx.size, self.ctx.rank)
+        res = func(*(a[lo:hi] for a in arrays))
+        return _gather(self.ctx, res, K)
+
+    def evaluate_images(self, M, P, want_mu=False) -> ImageForces:
+        return self.map_images(lambda m, p: self.local.evaluate_images(m, p, want_mu), M, P)
+
+    def evaluate(self, m, P):
+        return self.local.evaluate(m, P)
+
+    def close(self):
+        self.local.close()
+
+
+def make_engine(scene, positions, ctx=None):
+    """The engine of a scene's path: serial, or images over the ranks of ``mpirun``
+    (``ctx``: a :class:`pyworkflow.parallel.Context`, default the process's)."""
+    from .parallel import world
+
+    ctx = world() if ctx is None else ctx
+    pair = pair_settings(scene)
+    if ctx.parallel:
+        return DistributedEngine(ctx, scene.box, positions, pair, forcing=scene.shear)
+    return FixedEngine(scene.box, positions, pair, forcing=scene.shear)

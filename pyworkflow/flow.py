@@ -31,7 +31,8 @@ class Flow:
     # -- energies ------------------------------------------------------------
     @staticmethod
     def kinetic(M, P):
-        return 0.5 * np.sum(np.sum(P * P, axis=-1) / M, axis=-1)
+        """sum_j |P_j|^2 / (2 m_j) per image: M (K, N), P (K, N, d) -> (K,) energy."""
+        return 0.5 * np.einsum("kn,kn->k", np.einsum("knd,knd->kn", P, P), 1.0 / M)
 
     def forces(self, M, P) -> ImageForces:
         return self.engine.evaluate_images(M, P)
@@ -40,15 +41,48 @@ class Flow:
         """The parts of the remapped rates that are odd and even in the sign s of the
         flow: b(s) = (s dm_odd, s dP_odd + dP_even), with dm_odd, dP_odd the rates of
         (r_dot, P_dot) = (v, F^C) and dP_even = B (-R v).  Shapes (K, N), (K, N, d)."""
-        Mt, Pt = M.T, P.transpose(1, 2, 0)  # geometry works on images as columns
-        dm_odd, dP_odd = self.g.field_rate(Mt, Pt, Pt / Mt[:, None, :], fr.fc.transpose(1, 2, 0))
-        dP_even = np.stack([self.g.B @ fr.ff[:, :, a].T for a in range(self.g.dim)], axis=1)
-        return (np.ascontiguousarray(dm_odd.T), np.ascontiguousarray(dP_odd.transpose(2, 0, 1)),
-                np.ascontiguousarray(dP_even.transpose(2, 0, 1)))
+        # Eq. (15) as Geometry.field_rate writes it, with the sparse products batched:
+        # one product of Qcat = [Q_0 ... Q_{d-1}] with the stacked fluxes m v_b and
+        # P_a v_b of all images, one of B with F^C and -R v of all images (images as
+        # columns; the same sums per column as one product per image).
+        g = self.g
+        d = g.dim
+        K, N = M.shape
+        V = P / M[:, :, None]  # r_dot = v = P/m
+        U = np.empty((d, N, (1 + d) * K))
+        for b in range(d):
+            U[b, :, :K] = (M * V[..., b]).T  # mass flux m v_b
+            for a in range(d):
+                U[b, :, (1 + a) * K:(2 + a) * K] = (P[..., a] * V[..., b]).T  # P_a v_b
+        if not hasattr(g, "_Qcat"):
+            import scipy.sparse as sp
+
+            g._Qcat = sp.hstack(g.Q).tocsr()
+        QU = g._Qcat @ U.reshape(d * N, (1 + d) * K)
+        RHS = np.empty((N, 2 * d * K))
+        for a in range(d):
+            RHS[:, a * K:(a + 1) * K] = fr.fc[..., a].T
+            RHS[:, (d + a) * K:(d + a + 1) * K] = fr.ff[..., a].T
+        BR = g.B @ RHS
+        dm_odd = np.ascontiguousarray(-QU[:, :K].T)
+        dP_odd = np.empty((K, N, d))
+        dP_even = np.empty((K, N, d))
+        for a in range(d):
+            dP_odd[..., a] = (BR[:, a * K:(a + 1) * K] - QU[:, (1 + a) * K:(2 + a) * K]).T
+            dP_even[..., a] = BR[:, (d + a) * K:(d + a + 1) * K].T
+        return dm_odd, dP_odd, dP_even
 
     def evaluate(self, M, P):
-        """Forces of K images and their rate parts: (ImageForces, dm_odd, dP_odd, dP_even)."""
-        fr = self.engine.evaluate_images(M, P)
+        """Forces of K images and their rate parts: (ImageForces, dm_odd, dP_odd, dP_even).
+        Each process evaluates its block of the images (forces and rates), the engine
+        gathers them (:meth:`pyworkflow.engine.DistributedEngine.map_images`)."""
+        return self.engine.map_images(self._evaluate_block, M, P)
+
+    def _evaluate_block(self, M, P):
+        fr = self.engine.local.evaluate_images(M, P)
+        if len(M) == 0:
+            z = np.zeros((0,) + M.shape[1:])
+            return fr, z, np.zeros((0,) + P.shape[1:]), np.zeros((0,) + P.shape[1:])
         return (fr,) + self.rate_parts(M, P, fr)
 
     @staticmethod
@@ -64,11 +98,8 @@ class Flow:
     # -- metric --------------------------------------------------------------
     def inner(self, am, aP, bm, bP):
         """Inner product per image: arrays (K, N), (K, N, d) -> (K,)."""
-        K = am.shape[0]
-        wm = am * self.w
-        wP = (aP * self.w[:, None]).reshape(K, -1)
-        return (np.einsum("kn,kn->k", wm, bm)
-                + self.lam * np.einsum("kn,kn->k", wP, bP.reshape(K, -1)))
+        return (np.einsum("kn,kn,n->k", am, bm, self.w)
+                + self.lam * np.einsum("knd,knd,n->k", aP, bP, self.w))
 
     def norm(self, am, aP):
         return np.sqrt(np.maximum(self.inner(am, aP, am, aP), 0.0))

@@ -59,6 +59,8 @@ class PathState:
     climbing: bool = False
     scene: str = ""
     history: dict = field(default_factory=lambda: {"residual": [], "barrier": [], "wall_time": []})
+    stepper: dict | None = None  # group "stepper": the history of an accelerated stepper
+    # (pyworkflow.stepper.Anderson.state), so that --resume continues bit for bit
     phase: str = ""  # attribute "phase": "relaxed" (endpoints relaxed, string not iterated
     # yet), "string" (a checkpoint of the iteration), "final" (the result); see read_checked
 
@@ -102,6 +104,13 @@ def _write_file(tmp, st: PathState):
         h = f.create_group("history")
         for k in ("residual", "barrier", "wall_time"):
             h[k] = np.asarray(st.history[k], dtype=float)
+        if st.stepper is not None:
+            sg = f.create_group("stepper")
+            for k, v in st.stepper.items():
+                if isinstance(v, np.ndarray):
+                    sg[k] = v
+                else:
+                    sg.attrs[k] = v
 
 
 def read(path) -> PathState:
@@ -129,6 +138,8 @@ def read(path) -> PathState:
             climbing=bool(a.get("climbing", False)),
             scene=str(a["scene"]),
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
+            stepper=({**{k: f["stepper"][k][...] for k in f["stepper"]}, **dict(f["stepper"].attrs)}
+                     if "stepper" in f else None),
         )
     return st
 

@@ -46,6 +46,9 @@ INT_MAX = 2**31 - 1  # LAMMPS reads seeds, thermo and dump intervals as 32-bit i
 LATTICE_SUM_TOL = 0.05  # largest |kernel sum of a uniform lattice - 1| accepted
 DROPLET_MIN_WIDTHS = 2.0  # a stable droplet needs a radius of >= this many widths w
 CRITICAL_FRACTION = 0.8  # path.droplet_radius below this fraction of R* dissolves
+PATH_MIN_SIGMA_RATIO = 0.9  # sigma/spacing below this: the string does not converge
+# (measured on the tiny scene, analysis/study_stability.py: 1.0 converges, 0.8 stalls at a
+# wrong barrier, 0.7 gives a negative one; the lattice-sum check still passes there)
 
 
 class SceneError(UserError):
@@ -58,43 +61,83 @@ class SceneFileNotFound(SceneError, FileNotFoundError):
 
 @dataclass
 class Fluid:
-    """Double-well fluid: f(rho) = A (rho - rho_v)^2 (rho - rho_l)^2 (energy/length^d)."""
+    """The fluid of a scene: a free-energy model of the registry
+    (:mod:`pyworkflow.models`), the gradient coefficient kappa, the mean density, the
+    viscosities and the noise temperature.
 
-    A: float
-    rho_v: float
-    rho_l: float
+    ``model = "doublewell"`` (default): f(rho) = A (rho - rho_v)^2 (rho - rho_l)^2, keys
+    ``A``, ``rho_v``, ``rho_l`` (energy/length^d, densities).  ``model = "vdw"``:
+    f(rho) = kT_eos rho ln(rho/(1 - b rho)) - a rho^2, keys ``kT_eos``, ``a``, ``b``;
+    ``rho_v``, ``rho_l`` are then the binodal (coexistence) densities, filled in by
+    :func:`validate` (given, they must agree with it).  ``eta`` = [eta_v, eta_l]: the
+    viscosities at rho_v and rho_l, linear in between (the pair style's eta(rho)).
+    """
+
     kappa: float
     rho_mean: float
+    A: float | None = None
+    rho_v: float | None = None
+    rho_l: float | None = None
     model: str = "doublewell"
+    kT_eos: float | None = None
+    a: float | None = None
+    b: float | None = None
     eta: tuple = (1.0, 1.0)  # viscosity at rho_v and rho_l
     kT: float = 0.0  # noise temperature of dynamics runs (energy); the path ignores it
+    p_background: float | str = 0.0  # background pressure P0 of the pair style (f -> f - P0):
+    # no change to the continuum (F - P0 |Omega|), it lifts the negative thermal pressure
+    # of the interface that makes grid-scale mass modes unstable; "auto": the pressure
+    # floor of the model (models.Model.pressure_floor, with a 10 % margin)
+
+    @property
+    def free_energy(self):
+        """The :class:`pyworkflow.models.Model` of this table."""
+        from . import models
+
+        key = (self.model,) + tuple(getattr(self, k, None) for k in models.SCENE_KEYS.get(self.model, ()))
+        hit = self.__dict__.get("_model_cache")
+        if hit is None or hit[0] != key:
+            hit = (key, models.from_fluid(self))
+            self.__dict__["_model_cache"] = hit
+        return hit[1]
 
     def f(self, rho):
-        return self.A * (rho - self.rho_v) ** 2 * (rho - self.rho_l) ** 2
+        return self.free_energy.f(rho)
 
     def df(self, rho):
-        u, w = rho - self.rho_v, rho - self.rho_l
-        return 2 * self.A * u * w * (u + w)
+        return self.free_energy.df(rho)
 
     def d2f(self, rho):
-        u, w = rho - self.rho_v, rho - self.rho_l
-        return 2 * self.A * (u * u + w * w + 4 * u * w)
+        return self.free_energy.d2f(rho)
+
+    @property
+    def background_pressure(self) -> float:
+        """P0 of the pair style: ``p_background``, or for "auto" 1.1 x the model's
+        pressure floor -min (p - omega) on [rho_v, rho_l]
+        (:meth:`pyworkflow.models.Model.pressure_floor`; 0 where it is >= 0)."""
+        if self.p_background == "auto":
+            return 1.1 * self.free_energy.pressure_floor()
+        return float(self.p_background)
+
+    @property
+    def mu_coex(self) -> float:
+        """Chemical potential f' at coexistence (0 for the double well)."""
+        return float(self.free_energy.coexistence()["mu"])
 
     @property
     def width(self) -> float:
-        """tanh interface half-width w = sqrt(2 kappa / A) / (rho_l - rho_v) (length)."""
-        return math.sqrt(2 * self.kappa / self.A) / (self.rho_l - self.rho_v)
+        """Flat-interface half-width (length): for the double well the tanh half-width
+        w = sqrt(2 kappa / A) / (rho_l - rho_v)."""
+        return self.free_energy.width(self.kappa)
 
     @property
     def tension(self) -> float:
-        """Flat-interface tension gamma = sqrt(2 kappa A) (rho_l - rho_v)^3 / 6."""
-        dr = self.rho_l - self.rho_v
-        return math.sqrt(2 * self.kappa * self.A) * dr * dr * dr / 6
+        """Flat-interface tension (double well: gamma = sqrt(2 kappa A) (rho_l - rho_v)^3 / 6)."""
+        return self.free_energy.tension(self.kappa)
 
     @property
     def spinodal(self) -> tuple:
-        c, h = 0.5 * (self.rho_v + self.rho_l), (self.rho_l - self.rho_v) / (2 * math.sqrt(3))
-        return (c - h, c + h)
+        return tuple(float(r) for r in self.free_energy.spinodal())
 
 
 @dataclass
@@ -138,6 +181,11 @@ class PathSettings:
     checkpoint_every: int = 200  # checkpoint every this many iterations ...
     checkpoint_seconds: float = 600.0  # ... or this many seconds, whichever comes first
     blowup_factor: float = 1e3  # stop if the residual grows by this factor
+    stepper: str = "auto"  # "explicit" (fixed step dt), "anderson" (Anderson
+    # acceleration of the same iteration, pyworkflow.stepper) or "auto": anderson,
+    # explicit with a [shear] table (measured: 3.4x fewer iterations on the main job,
+    # 2.8x more and another fixed point on shear-2d)
+    anderson_memory: int = 20  # iterates the Anderson stepper remembers
 
 
 @dataclass
@@ -339,8 +387,9 @@ def droplet_window(s: "Scene"):
 
     A droplet of radius R (sharp interface, liquid at rho_l) leaves vapor at
     rho_vap(R) = (rho_mean V - rho_l V_R) / (V - V_R), of chemical potential
-    mu(R) = f'(rho_vap); Laplace equilibrium needs mu = (d-1) gamma / ((rho_l - rho_v) R)
-    (the pressure jump (rho_l - rho_v) mu of a slightly supersaturated double well).
+    mu(R) = f'(rho_vap); Laplace equilibrium needs mu - mu_c = (d-1) gamma / ((rho_l - rho_v) R)
+    (the pressure jump (rho_l - rho_v)(mu - mu_c) of a slightly supersaturated fluid;
+    mu_c = 0 for the double well).
     g(R) = mu(R) - (d-1) gamma / ((rho_l - rho_v) R) is negative for small R (the
     droplet dissolves), positive between the critical radius R* and the stable radius
     R_B (it grows), negative again above R_B (it shrinks back).  Returns
@@ -357,9 +406,10 @@ def droplet_window(s: "Scene"):
         return None
     R = np.geomspace(1e-4 * Rm, Rm, 4000)
     vr = math.pi * R * R if d == 2 else 4.0 / 3.0 * math.pi * R**3
+    mu_c = fl.mu_coex
     with np.errstate(all="ignore"):
         rv = (fl.rho_mean * V - fl.rho_l * vr) / (V - vr)
-        g = fl.df(rv) - lap / R
+        g = fl.df(rv) - mu_c - lap / R
     ok = np.isfinite(g)
     if not ok.any() or not np.any(g[ok] > 0):
         return None
@@ -404,6 +454,13 @@ def check_path(s: "Scene") -> "Scene":
             f"a radius of about {win['R_B']:.3g}, less than {DROPLET_MIN_WIDTHS:g} interface "
             f"widths (w = {w:.3g}), so endpoint B would dissolve; raise fluid.rho_mean or "
             f"enlarge the box")
+    p = s.particles
+    if p.sigma < PATH_MIN_SIGMA_RATIO * p.spacing:
+        raise SceneError(
+            f"'particles.sigma' = {p.sigma!r} is {p.sigma / p.spacing:.3g} spacings: the discretization "
+            f"is too coarse for the path (below {PATH_MIN_SIGMA_RATIO:g} spacings the particles hardly "
+            f"couple and the string stalls at a wrong or negative barrier, measured); use sigma >= "
+            f"{PATH_MIN_SIGMA_RATIO * p.spacing:.6g} (the scenes use 1.2 spacings)")
     pa = s.path
     if pa.droplet_radius == "auto":
         R, key, val = win["R_mass"], "fluid.rho_mean", fl.rho_mean
@@ -431,9 +488,11 @@ def advice(s: "Scene") -> list:
         out.append(f"'particles.sigma' = {p.sigma!r} exceeds the interface half-width "
                    f"w = {w:.3g}: the kernel smooths the interface more than the physics, "
                    f"the barrier depends on sigma")
-    if p.spacing > w:
-        out.append(f"'particles.spacing' = {p.spacing!r} exceeds the interface half-width "
-                   f"w = {w:.3g}: fewer than one particle across the interface")
+    if p.spacing > 0.5 * w:
+        out.append(f"'particles.spacing' = {p.spacing!r} is more than half the interface half-width "
+                   f"w = {w:.3g}: the discretization is coarse, the barrier is off by several % "
+                   f"(measured at spacing w/2: +3 % on the main scene, +12 % on a nucleus of R* ~ w; "
+                   f"at spacing w: +41 %); `python -m pyworkflow refine` extrapolates it")
     if pa.climb and pa.climb_after >= pa.max_iter:
         out.append(f"'path.climb_after' = {pa.climb_after} >= 'path.max_iter' = {pa.max_iter}: "
                    f"the climbing image never starts, so the path cannot converge")
@@ -455,12 +514,7 @@ def validate(s: Scene) -> Scene:
     for i, L in enumerate(s.box):
         _num(L, f"box[{i}]", positive=True)
     fl = s.fluid
-    _choice(fl.model, "fluid.model", ("doublewell",))
-    _num(fl.A, "fluid.A", positive=True)
-    _num(fl.rho_v, "fluid.rho_v", nonneg=True)
-    _num(fl.rho_l, "fluid.rho_l", positive=True)
-    if fl.rho_v >= fl.rho_l:
-        raise SceneError(f"'fluid.rho_v' = {fl.rho_v} must be smaller than 'fluid.rho_l' = {fl.rho_l}")
+    _fluid_model(fl)
     _num(fl.kappa, "fluid.kappa", positive=True)
     _num(fl.rho_mean, "fluid.rho_mean", positive=True)
     if not fl.rho_v < fl.rho_mean < fl.rho_l:
@@ -470,6 +524,7 @@ def validate(s: Scene) -> Scene:
     for i, e in enumerate(fl.eta):
         _num(e, f"fluid.eta[{i}]", positive=True)
     _num(fl.kT, "fluid.kT", nonneg=True)
+    _auto_or_num(fl.p_background, "fluid.p_background", nonneg=True)
     p = s.particles
     _num(p.spacing, "particles.spacing", positive=True)
     _num(p.sigma, "particles.sigma", positive=True)
@@ -477,7 +532,8 @@ def validate(s: Scene) -> Scene:
         _num(p.cutoff, "particles.cutoff", positive=True)
         if p.cutoff <= p.sigma:
             raise SceneError(f"'particles.cutoff' = {p.cutoff} must be larger than sigma = {p.sigma}")
-    scaled = [("fluid.A", fl.A), ("fluid.rho_l", fl.rho_l), ("fluid.kappa", fl.kappa),
+    scaled = [("fluid.A", fl.A), ("fluid.kT_eos", fl.kT_eos), ("fluid.b", fl.b),
+              ("fluid.rho_l", fl.rho_l), ("fluid.kappa", fl.kappa),
               ("fluid.rho_mean", fl.rho_mean), ("particles.spacing", p.spacing),
               ("particles.sigma", p.sigma), ("particles.cutoff", p.cutoff)]
     scaled += [(f"box[{i}]", L) for i, L in enumerate(s.box)]
@@ -504,6 +560,8 @@ def validate(s: Scene) -> Scene:
     _int(pa.climb_after, "path.climb_after", minimum=0)
     _num(pa.climb_below, "path.climb_below", positive=True)
     _choice(pa.reparam, "path.reparam", ("linear", "cubic"))
+    _choice(pa.stepper, "path.stepper", ("auto", "explicit", "anderson"))
+    _int(pa.anderson_memory, "path.anderson_memory", minimum=1)
     _auto_or_num(pa.droplet_radius, "path.droplet_radius", positive=True)
     if pa.droplet_radius != "auto" and 2 * pa.droplet_radius >= min(s.box):
         raise SceneError(f"'path.droplet_radius' = {pa.droplet_radius} does not fit in the box")
@@ -537,6 +595,69 @@ def validate(s: Scene) -> Scene:
     except (OverflowError, ZeroDivisionError, FloatingPointError) as e:
         raise SceneError(f"'particles' and 'box' give numbers out of range ({e})") from None
     return s
+
+
+def _fluid_model(fl: Fluid):
+    """The model of ``[fluid]`` and its keys (raises SceneError naming the key); for
+    "vdw" fills rho_v, rho_l with the binodal densities."""
+    from . import models
+
+    _choice(fl.model, "fluid.model", tuple(models.MODELS))
+    own = models.SCENE_KEYS[fl.model]
+    for name, keys in models.SCENE_KEYS.items():
+        for k in keys:
+            if (name != fl.model and k not in own and k not in ("rho_v", "rho_l")
+                    and getattr(fl, k) is not None):
+                raise SceneError(f"'fluid.{k}' is a key of model \"{name}\", not of "
+                                 f"'fluid.model' = \"{fl.model}\" (keys: {', '.join(own)})")
+    for k in own:
+        if getattr(fl, k) is None:
+            raise SceneError(f"missing key 'fluid.{k}' ('fluid.model' = \"{fl.model}\" needs "
+                             f"{', '.join(own)})")
+    if fl.model == "doublewell":
+        _num(fl.A, "fluid.A", positive=True)
+        _num(fl.rho_v, "fluid.rho_v", nonneg=True)
+        _num(fl.rho_l, "fluid.rho_l", positive=True)
+        if fl.rho_v >= fl.rho_l:
+            raise SceneError(f"'fluid.rho_v' = {fl.rho_v} must be smaller than 'fluid.rho_l' = {fl.rho_l}")
+        return
+    # van der Waals: f = kT_eos rho ln(rho/(1 - b rho)) - a rho^2
+    _num(fl.kT_eos, "fluid.kT_eos", positive=True)
+    _num(fl.a, "fluid.a", positive=True)
+    _num(fl.b, "fluid.b", positive=True)
+    for k in ("kT_eos", "a", "b"):
+        v = getattr(fl, k)
+        if not 1e-100 < v < 1e100:
+            raise SceneError(f"'fluid.{k}' = {v!r} is outside the range 1e-100 .. 1e100 that "
+                             f"double precision handles here")
+    m = models.make("vdw", kT_eos=fl.kT_eos, a=fl.a, b=fl.b)
+    rc, Tc = m.critical
+    if not fl.kT_eos < Tc * (1 - 1e-6):
+        raise SceneError(f"'fluid.kT_eos' = {fl.kT_eos!r} is not below the critical temperature "
+                         f"8a/(27b) = {Tc:.6g} of the van der Waals fluid: no liquid-vapor "
+                         f"coexistence (lower kT_eos or raise fluid.a)")
+    try:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            rv, rl = m.binodal()
+            m.spinodal()
+        if not (math.isfinite(rv) and math.isfinite(rl) and 0 < rv < rl < 1 / fl.b):
+            raise ValueError("binodal out of range")
+    except (ValueError, ArithmeticError, RuntimeError) as e:
+        raise SceneError(f"'fluid.kT_eos' = {fl.kT_eos!r}: the binodal of the van der Waals "
+                         f"fluid (a = {fl.a!r}, b = {fl.b!r}) cannot be computed in double "
+                         f"precision ({e}); use kT_eos/kT_c between 0.5 and 0.99") from None
+    for k, v in (("rho_v", rv), ("rho_l", rl)):
+        given = getattr(fl, k)
+        if given is None:
+            setattr(fl, k, float(v))
+        else:
+            _num(given, f"fluid.{k}", positive=True)
+            if abs(given - v) > 1e-6 * v:
+                raise SceneError(f"'fluid.{k}' = {given!r}: with 'fluid.model' = \"vdw\" it is "
+                                 f"the binodal density {v:.10g} of kT_eos, a, b (leave it out)")
 
 
 def _discretization(s: Scene):

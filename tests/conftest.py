@@ -7,16 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
-
-
-def random_config(dim, n_per_side=10, spacing=0.5, jitter=0.25, seed=0):
-    """Jittered lattice in a periodic box with unequal masses (ratio up to 3)."""
-    box = tuple([n_per_side * spacing] * dim)
-    x = square_lattice(box, spacing, jitter=jitter, rng=seed)
-    rng = np.random.default_rng(seed + 100)
-    m = spacing**dim * rng.uniform(1.0, 3.0, len(x))
-    return box, x, m
+from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice  # noqa: F401
+from pyworkflow.validation import random_config  # noqa: F401  (shared with analysis/)
 
 
 @pytest.fixture

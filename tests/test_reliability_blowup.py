@@ -114,11 +114,12 @@ def test_heating_check_in_the_library():
 
 
 def test_endpoint_relaxation_blowup_is_exit_3(tmp_path, capsys):
-    """sigma = 0.8 spacing is a valid discretization but stiffer: the relaxation at
-    relax_dt = 0.1 produces a non-positive mass -> exit 3 naming path.relax_dt, and no
-    path file pretends to be a result."""
+    """relax_dt = 0.3 (3 x the stable 0.1): the relaxation produces a non-positive mass
+    (iteration 7, measured) -> exit 3 naming path.relax_dt, and no path file pretends to
+    be a result.  (sigma = 0.8 spacing, used before to make it stiffer, is now refused by
+    the path's discretization check.)"""
     sc = tmp_path / "s.toml"
-    sc.write_text(TINY.format(sigma=0.4, dt=0.1, relax=400, extra=""))
+    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=400, extra="").replace("relax_dt = 0.1", "relax_dt = 0.3"))
     out = tmp_path / "p.h5"
     rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
     assert rc == 3 and "path.relax_dt" in last, last

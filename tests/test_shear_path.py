@@ -212,6 +212,7 @@ def test_c0_shear_scene_gives_the_no_shear_path(tmp_path):
     by 10 lattice spacings (exact on the lattice and the quadrature grid), so the two
     differ only by summation order."""
     text = open(SHEAR_SCENE).read().replace("c = 0.05", "c = 0.0")
+    text = text.replace("[path]\n", '[path]\nstepper = "explicit"\n')  # as a shear scene
     sc0 = S.parse(text)
     plain = S.parse(text.split("[shear]")[0])
     a = driver.run_path(sc0, str(tmp_path / "c0.h5"), quiet=True, max_iter=150)

@@ -1,0 +1,130 @@
+"""The run context: one process, or K processes under ``mpirun`` (mpi4py, the ``mpich``
+wheel's ``mpirun``).
+
+Under ``mpirun -np K`` every rank runs the same driver on the same data; the images of
+the string are split over the ranks in contiguous blocks (:func:`block`), each rank
+evaluates its block with its own LAMMPS instance, and the results are gathered on every
+rank (:meth:`Context.allgather`), so that every rank holds the same string, bit for
+bit, and takes the same decisions.  Only rank 0 writes files, progress bars and
+messages (:attr:`Context.root`).
+
+A process is "under MPI" when the launcher says so (``PMI_SIZE``, ``OMPI_COMM_WORLD_SIZE``
+or ``PMIX_SIZE`` > 1); otherwise mpi4py is not needed for the run context.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+_SIZE_VARS = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "PMIX_SIZE")
+
+
+def launched_size() -> int:
+    """Number of processes the launcher started (1 without a launcher)."""
+    for k in _SIZE_VARS:
+        v = os.environ.get(k)
+        if v and v.isdigit():
+            return int(v)
+    return 1
+
+
+def block(n: int, size: int, rank: int) -> tuple[int, int]:
+    """[lo, hi) of rank ``rank``'s share of ``n`` items split into ``size`` contiguous,
+    balanced blocks (the first n % size ranks get one more)."""
+    q, r = divmod(n, size)
+    lo = rank * q + min(rank, r)
+    return lo, lo + q + (1 if rank < r else 0)
+
+
+@dataclass
+class Context:
+    """A communicator (mpi4py) or None (serial), with this process's rank and size."""
+
+    comm: object = None
+    rank: int = 0
+    size: int = 1
+    comm_time: float = 0.0  # wall seconds in allgather (waiting for the slowest rank included)
+
+    @property
+    def root(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def parallel(self) -> bool:
+        return self.size > 1
+
+    def any(self, flag: bool) -> bool:
+        """True on every rank when ``flag`` is true on any (a collective in parallel)."""
+        if not self.parallel:
+            return bool(flag)
+        from mpi4py import MPI
+
+        return bool(self.comm.allreduce(1 if flag else 0, op=MPI.MAX))
+
+    def agree_signal(self, signum):
+        """The signal received by any rank (the largest number), or None: every rank
+        gets the same answer, so that all stop at the same iteration."""
+        if not self.parallel:
+            return signum
+        from mpi4py import MPI
+
+        s = self.comm.allreduce(int(signum) if signum is not None else 0, op=MPI.MAX)
+        return s or None
+
+    def bcast(self, obj, root: int = 0):
+        return obj if not self.parallel else self.comm.bcast(obj, root=root)
+
+    def allgather(self, local: np.ndarray, n: int) -> np.ndarray:
+        """The (n, ...) array whose rows [lo, hi) of each rank are that rank's ``local``
+        block (:func:`block` split of n); float64 arrays, gathered on every rank."""
+        local = np.ascontiguousarray(local, dtype=float)
+        if not self.parallel:
+            return local
+        from mpi4py import MPI
+
+        row = int(np.prod(local.shape[1:], dtype=int))
+        counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
+        displ = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+        out = np.empty((n,) + local.shape[1:], dtype=float)
+        t = time.perf_counter()
+        self.comm.Allgatherv([local, MPI.DOUBLE], [out, counts, displ, MPI.DOUBLE])
+        self.comm_time += time.perf_counter() - t
+        return out
+
+
+_WORLD: Context | None = None
+
+
+def _one_thread_per_rank():
+    """Keep BLAS/OpenMP pools to one thread per rank (idle pool threads spin on the cores
+    the other ranks need): the environment variables set by ``import pyworkflow`` work
+    only if numpy was not imported before, so the pools are also limited at run time."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn/MDAnalysis
+        return
+    if os.environ.get("OMP_NUM_THREADS", "1") == "1":
+        threadpool_limits(1)
+
+
+def world() -> Context:
+    """The run context of this process (cached): COMM_WORLD under a launcher with more
+    than one process, else serial."""
+    global _WORLD
+    if _WORLD is None:
+        if launched_size() > 1:
+            from mpi4py import MPI
+
+            c = MPI.COMM_WORLD
+            _WORLD = Context(c, c.Get_rank(), c.Get_size())
+            _one_thread_per_rank()
+        else:
+            _WORLD = Context()
+    return _WORLD
+
+
+SERIAL = Context()

@@ -1,0 +1,201 @@
+"""Steppers: what advances the string (or an endpoint) from one iterate to the next,
+kept apart from the path logic (tangents, projected rates, reparametrization,
+climbing), as ASE keeps NEB apart from its optimizers.
+
+The path logic defines a fixed-point map G: one plain iteration X -> G(X) = the state
+after an explicit step of the rates and the reparametrization (:meth:`PathString.step`,
+or x + dt b(x) for an endpoint).  A stepper turns the sequence of (X_k, G(X_k)) into
+the next iterate:
+
+* :class:`Explicit` (``path.stepper = "explicit"``): X_{k+1} = G(X_k), the plain
+  iteration with the fixed pseudo-time step ``path.dt``;
+* :class:`Anderson` (``"anderson"``; the default ``"auto"`` takes it for scenes
+  without a [shear] table, :func:`kind_of`): Anderson acceleration (type II,
+  Walker & Ni 2011) of the same map with a memory of ``path.anderson_memory``
+  iterates: with f_k = G(X_k) - X_k and the differences dF, dG of the last m pairs,
+  gamma = argmin |f_k - dF gamma| in the string metric and X_{k+1} = G(X_k) - dG gamma.
+  On a linear map it is GMRES; on this one it converges in far fewer iterations
+  because the slow modes of the explicit flow (long sound and shear waves) are
+  extrapolated.  Safeguards: the history restarts when the map changes (the climbing
+  image switches on, the transition-state image moves), when the residual grows by
+  ``restart_factor`` over the best one of the current history, and when a mixed state
+  has a non-positive mass (then X_{k+1} = G(X_k)).  The combination coefficients sum
+  to 1, so every image's total mass is conserved exactly as by the plain step.
+
+The fixed point is that of G whatever the stepper, so the converged path is the same.
+:func:`make_stepper` is the factory; callers never branch on the kind.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Explicit:
+    """X_{k+1} = G(X_k)."""
+
+    name = "explicit"
+
+    def __init__(self, weights=None):
+        pass
+
+    def reset(self):
+        pass
+
+    def next(self, x, gx, key=None):
+        """The next iterate from x and G(x) (flat arrays); ``key`` identifies the map."""
+        return gx
+
+    def state(self):
+        """What a checkpoint must hold to continue bit for bit (None: nothing)."""
+        return None
+
+    def restore(self, state):
+        pass
+
+
+class Anderson:
+    """Anderson acceleration of X -> G(X) (see the module docstring).
+
+    ``weights`` (n,): the metric of the least-squares problem (the string's inner
+    product per entry); ``memory``: m; ``positive``: a slice or mask of the entries
+    that must stay positive (the masses).  The differences dF, dG of the last m
+    pairs are kept in ring buffers; gamma solves the m x m normal equations of the
+    weighted least-squares problem (Tikhonov-regularized at ``rcond`` of its largest
+    diagonal entry).
+    """
+
+    name = "anderson"
+
+    def __init__(self, weights=None, memory=8, restart_factor=10.0, positive=None, rcond=1e-12):
+        self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float))
+        self.m = int(memory)
+        self.restart_factor = float(restart_factor)
+        self.positive = positive
+        self.rcond = rcond
+        self.restarts = 0
+        self.rejected = 0
+        self.reset()
+
+    def reset(self):
+        self._dF = None  # (m, n) ring buffer of weighted differences of f = G(x) - x
+        self._dG = None  # (m, n) ring buffer of differences of G(x)
+        self._A = np.zeros((self.m, self.m))  # Gram matrix of the rows of dF
+        self._k = 0  # rows filled
+        self._pos = 0  # next row to overwrite
+        self._last = None  # (weighted f, G(x)) of the previous iterate
+        self._key = None
+        self._best = np.inf
+
+    def _w(self, v):
+        return v if self.sw is None else v * self.sw
+
+    def _rows(self):
+        """Indices of the filled rows, oldest first."""
+        if self._k < self.m:
+            return np.arange(self._k)
+        return (self._pos + np.arange(self.m)) % self.m
+
+    def state(self):
+        """The history for a checkpoint: the ring buffers as they are (positions
+        included), so that a restored stepper continues bit for bit."""
+        key = self._key if self._key is not None else (-1, -1)
+        has = self._last is not None
+        return {"dF": self._dF if self._dF is not None else np.zeros((0, 0)),
+                "dG": self._dG if self._dG is not None else np.zeros((0, 0)),
+                "A": self._A.copy(), "k": int(self._k), "pos": int(self._pos),
+                "last_f": self._last[0] if has else np.zeros(0),
+                "last_g": self._last[1] if has else np.zeros(0),
+                "key": np.asarray(key, dtype=np.int64), "best": float(self._best),
+                "restarts": int(self.restarts), "rejected": int(self.rejected)}
+
+    def restore(self, state):
+        if state is None:
+            return
+        self.reset()
+        if np.size(state["dF"]):
+            self._dF = np.array(state["dF"], dtype=float)
+            self._dG = np.array(state["dG"], dtype=float)
+        if np.shape(state["A"]) == self._A.shape:
+            self._A = np.array(state["A"], dtype=float)
+        self._k, self._pos = int(state["k"]), int(state["pos"])
+        if len(state["last_f"]):
+            self._last = (np.array(state["last_f"]), np.array(state["last_g"]))
+        key = tuple(int(k) for k in np.asarray(state["key"]).ravel())
+        self._key = None if key == (-1, -1) else key
+        self._best = float(state["best"])
+        self.restarts = int(state.get("restarts", 0))
+        self.rejected = int(state.get("rejected", 0))
+
+    def _push(self, df, dg):
+        if self._dF is None:
+            self._dF = np.zeros((self.m, df.size))
+            self._dG = np.zeros((self.m, dg.size))
+        i = self._pos
+        self._dF[i] = df
+        self._dG[i] = dg
+        self._k = min(self._k + 1, self.m)
+        self._pos = (i + 1) % self.m
+        col = self._dF[: self._k] @ df if self._k < self.m else self._dF @ df
+        self._A[i, : len(col)] = col
+        self._A[: len(col), i] = col
+
+    def next(self, x, gx, key=None):
+        x = np.asarray(x, dtype=float)
+        gx = np.asarray(gx, dtype=float)
+        fw = self._w(gx - x)
+        fn = float(np.sqrt(fw @ fw))
+        if key != self._key or not np.isfinite(fn) or fn > self.restart_factor * self._best:
+            if self._last is not None:
+                self.restarts += 1
+            self.reset()
+            self._key = key
+        self._best = min(self._best, fn)
+        if self._last is not None:
+            self._push(fw - self._last[0], gx - self._last[1])
+        self._last = (fw, gx.copy())
+        if self._k == 0:
+            return gx
+        k = self._k
+        A = self._A[:k, :k].copy()
+        A[np.diag_indices_from(A)] += self.rcond * max(float(np.max(np.diag(A))), 1e-300)
+        try:
+            gamma = np.linalg.solve(A, self._dF[:k] @ fw)
+        except np.linalg.LinAlgError:
+            self.reset()
+            self._key = key
+            return gx
+        xn = gx - gamma @ self._dG[:k]
+        if self.positive is not None and np.any(xn[self.positive] <= 0):
+            self.rejected += 1
+            self.reset()
+            self._key = key
+            return gx
+        return xn
+
+
+KINDS = {"explicit": Explicit, "anderson": Anderson}
+
+
+def kind_of(scene) -> str:
+    """The stepper a scene uses: its ``path.stepper``, where "auto" means "anderson",
+    or "explicit" for a scene with a [shear] table (the driven system's string has a
+    boundary layer at III, DESIGN.md §4, on which the accelerated iteration wanders:
+    measured 2,565 iterations instead of 908 and a barrier 4.5 % off on shear-2d)."""
+    kind = scene.path.stepper
+    if kind == "auto":
+        return "explicit" if scene.shear is not None else "anderson"
+    return kind
+
+
+def make_stepper(settings, weights=None, positive=None, kind=None):
+    """The stepper of a [path] table (``stepper``, ``anderson_memory``); ``kind``
+    overrides ``settings.stepper`` (the driver passes :func:`kind_of` of the scene)."""
+    kind = kind or getattr(settings, "stepper", "explicit")
+    if kind == "auto":
+        kind = "anderson"
+    if kind not in KINDS:
+        raise ValueError(f"unknown stepper {kind!r} (known: {', '.join(KINDS)})")
+    if kind == "anderson":
+        return Anderson(weights, memory=getattr(settings, "anderson_memory", 20), positive=positive)
+    return Explicit(weights)

@@ -1,0 +1,89 @@
+"""The grid-scale mass-rate filter (pyworkflow.filters) and the density-ratio-10 droplet
+endpoint (issue 9, part 3).
+
+Without the filter the relaxed ratio-10 droplet is a saddle of the discrete F_h along
+grid-scale mass patterns in its interface (negative SPH pressure p - kappa|grad rho|^2/2
+there) and the downhill flow drifts along them: measured, |b|/|b_0| reaches 3.7e-3 at
+step 1,120, then grows (1.3e-2 at 2,000) while the grid-scale mass amplitude grows from
+1.3e-4 to 5e-2 and a mass turns negative at step 2,259 (relax_dt 0.05).  With the filter
+the same flow relaxes monotonically: 8.2e-4 at 2,000 steps, 2.4e-4 at 3,000, 5.1e-5 at
+6,000, 1.4e-6 at 20,000, with the grid-scale amplitude unchanged.  Stated tolerance of
+the test: |b|/|b_0| <= 1e-3 after 2,000 filtered steps and still decreasing, the
+grid-scale part of the masses unchanged to 1 %; the unfiltered flow's grid-scale part
+grows by more than 10x over the same steps.  ~30 s with LAMMPS."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from pyworkflow.filters import GridScaleFilter, filtered_flow
+from pyworkflow.lattice import square_lattice
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_filter_removes_grid_scale_modes_and_keeps_smooth_fields_and_mass():
+    box, h = (10.0, 8.0), 0.5
+    x = square_lattice(box, h)
+    f = GridScaleFilter(x, box, h)
+    i = np.rint(x / h - 0.5).astype(int)
+    checker = (-1.0) ** (i[:, 0] + i[:, 1])
+    stripes = (-1.0) ** i[:, 0]
+    smooth = 1.0 + np.cos(2 * np.pi * x[:, 0] / 10.0) * np.sin(4 * np.pi * x[:, 1] / 8.0)
+    assert np.abs(f(checker)).max() < 1e-12 and np.abs(f(stripes)).max() < 1e-12
+    assert np.allclose(f(smooth), smooth, atol=1e-12)
+    rng = np.random.default_rng(0)
+    r = rng.standard_normal((3, len(x)))
+    fr = f(r)
+    assert np.allclose(fr.sum(axis=1), r.sum(axis=1))  # total mass rate kept
+    assert np.allclose(f(fr), fr)  # a projection
+    assert np.allclose(f.grid_part(r) + fr, r)
+    # 3D lattice, and refusals
+    x3 = square_lattice((3.0, 2.0, 2.5), 0.5)
+    f3 = GridScaleFilter(x3, (3.0, 2.0, 2.5), 0.5)
+    i3 = np.rint(x3 / 0.5 - 0.5).astype(int)
+    assert np.abs(f3((-1.0) ** i3.sum(axis=1))).max() < 1e-12
+    with pytest.raises(ValueError, match="square / simple cubic"):
+        GridScaleFilter(x[:-1], box, h)
+    with pytest.raises(ValueError, match="cut"):
+        GridScaleFilter(x, box, h, cut=0.0)
+
+
+def _relax(flow, m, dt, steps, filt):
+    M, P = m[None].copy(), np.zeros((1, len(m), flow.g.dim))
+    b = []
+    for _ in range(steps + 1):
+        fr = flow.forces(M, P)
+        bm, bP = flow.rates(M, P, fr, [1.0])
+        b.append(float(flow.norm(bm, bP)[0]))
+        M2 = M + dt * bm
+        if np.any(M2 <= 0):
+            break
+        M, P = M2, P + dt * bP
+    g = filt.grid_part(M[0])
+    return np.array(b) / b[0], float(np.sqrt(np.mean(g * g)))
+
+
+def test_ratio10_droplet_is_stationary_with_the_filter():
+    from pyworkflow import driver, endpoints
+    from pyworkflow import scene as S
+
+    sc = S.load(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml"))
+    su = driver.setup(sc)
+    try:
+        g = su.geometry
+        filt = GridScaleFilter(g.positions, sc.box, sc.particles.spacing)
+        m0, _ = endpoints.KINDS["droplet"].initial(sc, g)
+        a0 = float(np.sqrt(np.mean(filt.grid_part(m0) ** 2)))
+        b_f, a_f = _relax(filtered_flow(su.flow, filt), m0, 0.05, 2000, filt)
+        b_u, a_u = _relax(su.flow, m0, 0.05, 2000, filt)
+    finally:
+        su.close()
+    assert len(b_f) == 2001 and b_f[-1] <= 1e-3
+    assert b_f[-1] < b_f[-500] < b_f[-1000]  # still decreasing, no drift
+    assert abs(a_f / a0 - 1) < 0.01
+    assert a_u > 10 * a0  # without the filter the grid-scale masses grow
+    assert b_u[-1] > 2 * b_u.min()
