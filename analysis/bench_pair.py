@@ -10,7 +10,8 @@ a small seeded random displacement), forces only.
 Variants, each in a fresh LAMMPS instance:
   korteweg-cons   sph/korteweg, conservative force only
   korteweg-fric   + friction (eta)
-  korteweg-full   + friction and noise (temp kT seed N)
+  korteweg-full   + friction and noise (temp kT seed N; uniform numbers, the default)
+  korteweg-full-bm  the same with `noise gaussian` (Box-Muller, the generator of 0.1)
   sdpd            sdpd/taitwater/isothermal (Tait pressure + friction + noise,
                   Lucy kernel with h = cutoff; atom_style sph)
 
@@ -33,7 +34,7 @@ What is timed (nothing is subtracted):
 
 Usage:  python analysis/bench_pair.py [--n 80] [--steps 200] [--cutoff 3.0]
         [--mode static|nve] [--repeat 1] [--plugin-dir DIR]
-Goals (from the issue): korteweg-full <= 1.0 x sdpd, korteweg-cons <= 0.5 x sdpd.
+Goals (from the issues): korteweg-full <= 0.3 x sdpd (issue 8), korteweg-cons <= 0.5 x sdpd.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ import time
 import pyworkflow  # noqa: F401  (loads libmpi before liblammps; plugin entry point)
 import lammps
 
-VARIANTS = ("korteweg-cons", "korteweg-fric", "korteweg-full", "sdpd")
+VARIANTS = ("korteweg-cons", "korteweg-fric", "korteweg-full", "korteweg-full-bm", "sdpd")
 
 
 def parse_args(argv=None):
@@ -106,10 +107,12 @@ def korteweg_input(a, variant):
     mass = a.spacing**2
     style = (f"pair_style sph/korteweg sigma {a.sigma!r} kappa 0.1 "
              f"fe doublewell 1.0 0.5 2.0 cutoff {a.cutoff!r}")
-    if variant in ("korteweg-fric", "korteweg-full"):
+    if variant in ("korteweg-fric", "korteweg-full", "korteweg-full-bm"):
         style += " eta 0.1 0.2"
-    if variant == "korteweg-full":
+    if variant in ("korteweg-full", "korteweg-full-bm"):
         style += " temp 0.001 seed 1234"
+    if variant == "korteweg-full-bm":
+        style += " noise gaussian"
     cmds = common_setup(a, "atomic") + f"""
 fix sphk_mass all property/atom rmass ghost yes
 set group all mass {mass!r}
@@ -198,13 +201,13 @@ def main(argv=None):
           "loop = whole run (Loop time), cpu = process CPU time of the whole run")
     ref = res.get("sdpd")
     cols = ("pair", "loop", "cpu")
-    hdr = f"{'variant':<15} {'neigh/atom':>10} " + " ".join(f"{c + ' us':>8}" for c in cols)
+    hdr = f"{'variant':<17} {'neigh/atom':>10} " + " ".join(f"{c + ' us':>8}" for c in cols)
     if ref:
         hdr += " " + " ".join(f"{c + '/sdpd':>9}" for c in cols)
     print(hdr)
     print("-" * len(hdr))
     for v, r in res.items():
-        line = f"{v:<15} {r['neighs']:10.1f} " + " ".join(f"{r[c]:8.3f}" for c in cols)
+        line = f"{v:<17} {r['neighs']:10.1f} " + " ".join(f"{r[c]:8.3f}" for c in cols)
         if ref:
             line += " " + " ".join(f"{r[c] / ref[c]:9.3f}" for c in cols)
         print(line)
@@ -213,14 +216,19 @@ def main(argv=None):
             goals = []
             if "korteweg-full" in res:
                 x = res["korteweg-full"][c] / ref[c]
-                goals.append(f"full {x:.2f}x sdpd (goal <= 1.0: "
-                             f"{'met' if x <= 1.0 else 'NOT met'})")
+                goals.append(f"full {x:.2f}x sdpd (goal <= 0.3: "
+                             f"{'met' if x <= 0.3 else 'NOT met'})")
             if "korteweg-cons" in res:
                 x = res["korteweg-cons"][c] / ref[c]
                 goals.append(f"conservative {x:.2f}x sdpd (goal <= 0.5: "
                              f"{'met' if x <= 0.5 else 'NOT met'})")
             if goals:
                 print(f"# goals ({c}): " + "; ".join(goals))
+    if "korteweg-full" in res and "korteweg-full-bm" in res and "korteweg-fric" in res:
+        f, b, n = (res[k]["pair"] for k in ("korteweg-full", "korteweg-full-bm", "korteweg-fric"))
+        print(f"# noise (pair time above friction only): Box-Muller {b - n:.3f} us, uniform "
+              f"{f - n:.3f} us per atom-step ({(b - n) / max(f - n, 1e-12):.2f}x cheaper); whole "
+              f"style with noise {b / f:.2f}x faster")
     return 0
 
 

@@ -68,6 +68,7 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   seed = 0;
   split_flag = 0;
   taper_flag = 0;
+  noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
   wnorm = w0 = 0.0;
   warned_energy = warned_min = 0;
@@ -519,6 +520,8 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
   const double noise_pref = NOISE ? std::sqrt(2.0 * kT / update->dt) : 0.0;
   const uint64_t useed = (uint64_t) seed;
   const uint64_t step = (uint64_t) update->ntimestep;
+  const uint64_t skey = step_key(useed, step);
+  const int unoise = noise_uniform;
 
   for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
@@ -592,8 +595,13 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
           const bool lo = ti < tj;    // the pair's numbers belong to (min tag, max tag)
           const double sgn = lo ? 1.0 : -1.0;
           const uint64_t ta = (uint64_t) (lo ? ti : tj), tb = (uint64_t) (lo ? tj : ti);
-          if (dim == 2)
-            pair_gauss<2>(useed, step, ta, tb, g);    // g[2] = 0
+          if (unoise) {    // default: uniform numbers of unit variance (cheap)
+            if (dim == 2)
+              pair_uniform<2>(skey, ta, tb, g);    // g[2] = 0
+            else
+              pair_uniform<3>(skey, ta, tb, g);
+          } else if (dim == 2)    // 'noise gaussian': Box-Muller
+            pair_gauss<2>(useed, step, ta, tb, g);
           else
             pair_gauss<3>(useed, step, ta, tb, g);
           const double amp = sgn * noise_pref * std::sqrt(gam);
@@ -675,7 +683,8 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 /* ----------------------------------------------------------------------
    pair_style sph/korteweg sigma S kappa K fe doublewell A rv rl | fe vdw kT a b
                            [cutoff rc] [kernel gaussian|tapered] [eta ev el]
-                           [etarho r1 r2] [temp kT seed N] [pb P0] [split yes|no]
+                           [etarho r1 r2] [temp kT seed N] [noise uniform|gaussian]
+                           [pb P0] [split yes|no]
    each keyword at most once
 ------------------------------------------------------------------------- */
 
@@ -689,6 +698,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   seed = 0;
   split_flag = 0;
   taper_flag = 0;
+  noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
   fe = FreeEnergy();
   visc = Viscosity();
@@ -808,6 +818,17 @@ void PairSPHKorteweg::settings(int narg, char **arg)
         taper_flag = 1;
       else
         error->all(FLERR, "Pair style sph/korteweg: unknown kernel '{}' (use gaussian or tapered)",
+                   kind);
+      iarg += 2;
+    } else if (kw == "noise") {
+      need(iarg, 1, "noise");
+      const std::string kind = arg[iarg + 1];
+      if (kind == "uniform")
+        noise_uniform = 1;
+      else if (kind == "gaussian")
+        noise_uniform = 0;
+      else
+        error->all(FLERR, "Pair style sph/korteweg: unknown noise '{}' (use uniform or gaussian)",
                    kind);
       iarg += 2;
     } else if (kw == "pb") {
@@ -999,7 +1020,7 @@ void PairSPHKorteweg::write_restart_settings(FILE *fp)
   const double d[13] = {sigma,   kappa,    cut_global, fe.A,      fe.rv,     fe.rl,   fe.kT,
                         fe.a,    fe.b,     kT,         visc.eta1, visc.eta2, pb};
   const double dv[3] = {visc.r1, visc.r2, visc.etamin};
-  const int n[6] = {fe.model, friction_flag, seed, split_flag, taper_flag, 0};
+  const int n[6] = {fe.model, friction_flag, seed, split_flag, taper_flag, noise_uniform};
   fwrite(&version, sizeof(int), 1, fp);
   fwrite(d, sizeof(double), 13, fp);
   fwrite(dv, sizeof(double), 3, fp);
@@ -1051,6 +1072,7 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
   seed = n[2];
   split_flag = n[3];
   taper_flag = n[4];
+  noise_uniform = n[5];    // 0 in files of 0.1 (Box-Muller noise then)
   warned_energy = warned_min = 0;
 }
 

@@ -61,6 +61,7 @@ class PairSPHKorteweg : public Pair {
   int seed;
   int split_flag;        // keep F^C, friction and mu in separate per-atom arrays
   int taper_flag;        // kernel tapered (C^2 at the cutoff) instead of the cut Gaussian
+  int noise_uniform;     // pair noise from uniform numbers (default) or Box-Muller ('noise gaussian')
   double pb;             // background pressure P0 added to p (f -> f - P0)
 
   // derived

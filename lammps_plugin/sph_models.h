@@ -138,6 +138,30 @@ inline void pair_gauss(uint64_t seed, uint64_t step, uint64_t ta, uint64_t tb, d
     g[2] = 0.0;
 }
 
+// the per-step part of the key of pair_uniform (computed once per force call)
+inline uint64_t step_key(uint64_t seed, uint64_t step)
+{
+  return splitmix64(seed ^ splitmix64(step + 0x632be59bd9b4e019ULL));
+}
+
+// three (NG = 3) or the first two (NG = 2: g[2] = 0) independent uniform numbers on
+// (-sqrt 3, sqrt 3), mean 0 and variance 1 - 2^-42, for the ordered pair (ta < tb):
+// the 64 bits of one hash split into three 21-bit fields (2,097,152 levels each).
+// Two splitmix64 calls per pair instead of the five, two logarithms, a cosine and a
+// sine of pair_gauss<3>.  Only the first two moments of the pair noise enter the
+// fluctuation-dissipation balance (its increments sum over pairs and steps).
+template <int NG>
+inline void pair_uniform(uint64_t skey, uint64_t ta, uint64_t tb, double g[3])
+{
+  const uint64_t z = splitmix64(skey ^ splitmix64(ta ^ (tb << 32) ^ (tb >> 32)));
+  constexpr double s3 = 1.7320508075688772;              // sqrt 3
+  constexpr double scale = 2.0 * s3 / 2097152.0;         // 2 sqrt 3 / 2^21
+  constexpr double off = 0.5 * scale - s3;
+  g[0] = (double) (z & 0x1FFFFFULL) * scale + off;
+  g[1] = (double) ((z >> 21) & 0x1FFFFFULL) * scale + off;
+  g[2] = NG == 3 ? (double) ((z >> 42) & 0x1FFFFFULL) * scale + off : 0.0;
+}
+
 }    // namespace SPHK
 
 #endif
