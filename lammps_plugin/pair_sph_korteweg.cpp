@@ -67,7 +67,7 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   kT = 0.0;
   seed = 0;
   split_flag = 0;
-  taper_flag = 0;
+  taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
   wnorm = w0 = 0.0;
@@ -682,7 +682,7 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 
 /* ----------------------------------------------------------------------
    pair_style sph/korteweg sigma S kappa K fe doublewell A rv rl | fe vdw kT a b
-                           [cutoff rc] [kernel gaussian|tapered] [eta ev el]
+                           [cutoff rc] [kernel tapered|gaussian] [eta ev el]
                            [etarho r1 r2] [temp kT seed N] [noise uniform|gaussian]
                            [pb P0] [split yes|no]
    each keyword at most once
@@ -697,7 +697,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   kT = 0.0;
   seed = 0;
   split_flag = 0;
-  taper_flag = 0;
+  taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
   fe = FreeEnergy();

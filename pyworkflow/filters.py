@@ -11,22 +11,23 @@ four Hessian eigenvalues near -0.6, grid-scale, in the interface; flow growth ra
 below H_B).  This is an instability of the energy, not of the time step: no step size,
 implicit or preconditioned step removes it.
 
-What.  At a stationary state P = 0, so the mass rate -Q(m v) vanishes whatever is done
-to it; the stationarity conditions (P = 0, B F^C = 0) involve the momentum rate only.
-Dropping the grid-scale part of the *mass rate* therefore leaves every stationary point
-(the endpoints, the transition state, the barrier) unchanged, and cuts the feedback
-loop grid-scale mass -> grid-scale force -> grid-scale momentum -> grid-scale mass rate
-that drives the drift.  :class:`GridScaleFilter` removes, from mass rates on a square
+What.  Dropping the grid-scale part of the *mass rate* cuts the feedback loop
+grid-scale mass -> grid-scale force -> grid-scale momentum -> grid-scale mass rate that
+drives the drift.  It keeps the true stationary points (P = 0 there, so the mass rate
+vanishes anyway) but adds its own: measured on the ratio-10 droplet, the filtered flow
+comes to rest with a grid-scale momentum (kinetic energy 0.23, 99.9 % of |P| in
+grid-scale modes) whose friction balances the grid-scale force.  Filtering the momentum
+rates too removes that, but B is then stationary only within the smooth subspace (the
+unfiltered rate at B stays 0.11 of the initial one).  Not wired into the path for that
+reason (README, "The ratio-10 droplet drift"); a study tool.  :class:`GridScaleFilter` removes, from mass rates on a square
 (simple cubic) lattice, the lattice Fourier modes with max_a |k_a| >= ``cut`` times the
 lattice Nyquist wave number pi/spacing (:func:`for_scene` uses 1/2: patterns of
 wavelength below four spacings; the class default 2/3 keeps down to three spacings).
 It preserves the total mass exactly (the k = 0 mode is kept).
 
-How it enters (proposed hook, pyworkflow/flow.py): ``Flow.rate_parts`` applies
-``self.mass_filter`` to ``dm_odd`` (the only mass rate), so the endpoint relaxation, the
-string and the climbing image all use it; ``driver.setup`` builds it from a
-``path.mass_filter`` key.  :class:`FilteredFlow` is that hook as a subclass, used by the
-study ``analysis/study_mass_filter.py`` and the tests until the hook lands.
+How it is used: :func:`filtered_flow` wraps a :class:`pyworkflow.flow.Flow` so that
+``rate_parts`` passes ``dm_odd`` (the only mass rate) through the filter; the study
+``analysis/study_mass_filter.py`` and tests/test_filters.py use it.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 
-def norm(dim: int, sigma: float, rc: float, taper: bool = False) -> float:
+def norm(dim: int, sigma: float, rc: float, taper: bool = True) -> float:
     """Kernel constant c (1/length^d)."""
     Q = (rc / sigma) ** 2
     q = math.sqrt(Q)
@@ -54,7 +54,7 @@ def pairs(points, centres, box, rc):
 class Kernel:
     """Kernel of width ``sigma`` and cutoff ``rc`` in ``dim`` dimensions."""
 
-    def __init__(self, dim: int, sigma: float, rc: float, taper: bool = False):
+    def __init__(self, dim: int, sigma: float, rc: float, taper: bool = True):
         self.dim, self.sigma, self.rc, self.taper = dim, sigma, rc, bool(taper)
         self.c = norm(dim, sigma, rc, taper)
         self.Q = (rc / sigma) ** 2

@@ -46,7 +46,7 @@ class PairSettings:
     kT: float = 0.0
     seed: int = 12345
     split: bool = False
-    kernel: str = "gaussian"  # or "tapered" (C^2 at the cutoff)
+    kernel: str = "tapered"  # or "gaussian" (cut at rc; does not conserve energy in NVE)
     pb: float = 0.0
     extra: str = ""
 
@@ -62,8 +62,7 @@ class PairSettings:
             parts.append(f"etarho {float(self.etarho[0])!r} {float(self.etarho[1])!r}")
         if self.kT > 0:
             parts.append(f"temp {float(self.kT)!r} seed {int(self.seed)}")
-        if self.kernel != "gaussian":
-            parts.append(f"kernel {self.kernel}")
+        parts.append(f"kernel {self.kernel}")  # always explicit in the log
         if self.pb:
             parts.append(f"pb {float(self.pb)!r}")
         if self.split:

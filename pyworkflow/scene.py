@@ -146,7 +146,7 @@ class Particles:
     sigma: float
     cutoff: float | None = None  # default 3 sigma
     lattice: str = "square"  # "square" (square / simple cubic) or "hex" (hexagonal / fcc)
-    kernel: str = "gaussian"  # "gaussian" (cut at rc) or "tapered" (C^2 at rc)
+    kernel: str = "tapered"  # "tapered" (C^2 at rc: conserves energy) or "gaussian" (cut at rc)
     quadrature: int = 2  # quadrature points per spacing and axis for the Voronoi cells
     skin: float = 0.3
 

@@ -134,3 +134,29 @@ def tiny_path(tmp_path_factory):
     st = driver.run_path(sc, str(out), quiet=True, su=su)
     yield {"scene": sc, "setup": su, "state": frozen_copy(st), "file": str(out)}
     su.close()
+
+
+def documented_kernel(r2, sigma, rc, dim, tapered=True):
+    """W(r) of the pair style's documentation, written out here (not pyworkflow.kernel):
+    tapered (the default) c [e^-u - e^-Q (1 - (u - Q) + (u - Q)^2 / 2)] or the cut
+    Gaussian c e^-u, u = r^2/sigma^2, Q = rc^2/sigma^2, 0 beyond rc; c from a numerical
+    radial quadrature of the shape over the ball of radius rc (1e-12 relative)."""
+    import math
+
+    import numpy as np
+    from scipy.integrate import quad
+
+    Q = (rc / sigma) ** 2
+
+    def shape(u):
+        e = np.exp(-u)
+        if not tapered:
+            return e
+        d = u - Q
+        return e - math.exp(-Q) * (1 - d + d * d / 2)
+
+    surface = 2 * math.pi if dim == 2 else 4 * math.pi
+    c = 1.0 / quad(lambda r: shape(r * r / sigma**2) * surface * r ** (dim - 1), 0, rc,
+                   epsabs=0, epsrel=1e-13)[0]
+    r2 = np.asarray(r2, dtype=float)
+    return np.where(r2 < rc * rc, c * shape(r2 / sigma**2), 0.0)

@@ -45,7 +45,7 @@ def state(seed, swing=1.2):
 
 
 def pair(eta=(1.0, 4.0)):
-    return PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, eta=eta, split=True)
+    return PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, eta=eta, split=True, kernel="gaussian")
 
 
 @pytest.fixture(scope="module")

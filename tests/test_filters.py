@@ -7,7 +7,9 @@ there) and the downhill flow drifts along them: measured, |b|/|b_0| reaches 3.7e
 step 1,120, then grows (1.3e-2 at 2,000) while the grid-scale mass amplitude grows from
 1.3e-4 to 5e-2 and a mass turns negative at step 2,259 (relax_dt 0.05).  With the filter
 the same flow relaxes monotonically: 8.2e-4 at 2,000 steps, 2.4e-4 at 3,000, 5.1e-5 at
-6,000, 1.4e-6 at 20,000, with the grid-scale amplitude unchanged.  Stated tolerance of
+6,000, 1.4e-6 at 20,000, with the grid-scale amplitude unchanged.  (Numbers for the cut
+Gaussian of 0.1; with the tapered default kernel the unfiltered residual bottoms out at
+3.3e-3 and is back at 5.2e-3 by step 2,000.)  Stated tolerance of
 the test: |b|/|b_0| <= 1e-3 after 2,000 filtered steps and still decreasing, the
 grid-scale part of the masses unchanged to 1 %; the unfiltered flow's grid-scale part
 grows by more than 10x over the same steps.  ~30 s with LAMMPS."""
@@ -86,4 +88,4 @@ def test_ratio10_droplet_is_stationary_with_the_filter():
     assert b_f[-1] < b_f[-500] < b_f[-1000]  # still decreasing, no drift
     assert abs(a_f / a0 - 1) < 0.01
     assert a_u > 10 * a0  # without the filter the grid-scale masses grow
-    assert b_u[-1] > 2 * b_u.min()
+    assert b_u[-1] > 1.3 * b_u.min()  # and its residual has turned up (tapered: 1.57x)

@@ -16,7 +16,7 @@ import pytest
 from pyworkflow import driver, endpoints
 from pyworkflow.flow import Flow
 
-from conftest import tiny_scene
+from conftest import documented_kernel, tiny_scene
 
 
 @pytest.fixture(scope="module")
@@ -136,14 +136,13 @@ def test_vmax_is_the_largest_speed_of_the_interpolated_field(su):
     g, sc = su.geometry, su.scene
     m, P = droplet_with_inflow(su, 2.2, 0.1)
     sig, rc = sc.particles.sigma, sc.particles.rc
-    c = 1.0 / (math.pi * sig**2 * (1.0 - math.exp(-(rc / sig) ** 2)))
     box = np.asarray(sc.box)
     best = 0.0
     for chunk in np.array_split(g.points, 8):
         dx = chunk[:, None, :] - g.positions[None, :, :]
         dx -= box * np.round(dx / box)
         r2 = np.sum(dx * dx, axis=-1)
-        W = np.where(r2 < rc * rc, c * np.exp(-r2 / sig**2), 0.0)
+        W = documented_kernel(r2, sig, rc, 2)
         v = (W @ P) / (W @ m)[:, None]
         best = max(best, float(np.sqrt(np.max(np.sum(v * v, axis=1)))))
     assert su.flow.vmax(m[None], P[None])[0] == pytest.approx(best, rel=1e-12)

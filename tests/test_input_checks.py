@@ -25,7 +25,7 @@ SHORT = {
     "in.droplet2d": dict(steps=60, every=20),
     "in.droplet2d-noise": dict(steps=60, every=20),
     "in.shear-vapor2d": dict(spin=40, avg=20, every=20),
-    "in.shear-droplet2d": dict(steps=60, every=20),
+    "in.shear-droplet2d": dict(steps=200, every=100),
 }
 
 
@@ -112,10 +112,11 @@ def test_sheared_vapor(run):
 
 def test_sheared_droplet(run):
     """in.shear-droplet2d: the droplet stays where it started, between the layers
-    (liquid centre within 0.1 of (X/2, Y/2) = (5, 5) after the short run), with a
-    liquid core (largest density within 5 % of rho_l = 3, measured 3.103) in its vapor
-    (smallest within 5 % of rho_v = 1, measured 0.984), and the fix's power is
-    positive."""
+    (liquid centre within 0.1 of (X/2, Y/2) = (5, 5) after 200 steps), with a
+    liquid core (largest density within 5 % of rho_l = 3, measured 3.025) in its vapor
+    (smallest within 5 % of rho_v = 1, measured 1.040), and the fix's power over the
+    second half is positive (measured 1.2e-3; after only 60 steps the start-up
+    transient of the droplet's own relaxation can still give -3e-4)."""
     c = run("in.shear-droplet2d")
     xl, yl = c["liquid centre"][:2]
     assert abs(xl - 5.0) < 0.1 and abs(yl - 5.0) < 0.1

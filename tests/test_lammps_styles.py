@@ -341,13 +341,26 @@ def test_atom_style_sph_uses_type_masses_and_fills_rho():
 # --------------------------------------------------------------------------------------
 
 
+class _StyleDefaultKernel(PairSettings):
+    """PairSettings whose pair_style line carries no kernel keyword (the style's default)."""
+
+    def command(self):
+        return super().command().replace(f" kernel {self.kernel}", "")
+
+
 def _nve_drift(kernel, steps=2000, dt=0.005, L=16.0, R=3.0):
     """max |E(t) - E(0)| / max K over an NVE run of a 2D tanh droplet (1,024 atoms, zero
-    initial velocities, no friction or noise), E = F_h + kinetic energy."""
+    initial velocities, no friction or noise), E = F_h + kinetic energy.  ``kernel`` None:
+    no kernel keyword (the style's default)."""
     x0 = square_lattice((L, L), 0.5)
     r = np.linalg.norm(x0 - L / 2, axis=1)
     m = (2.0 - np.tanh(r - R)) * 0.25
-    pair = PairSettings(sigma=0.6, kappa=1.0, fe=("doublewell", 0.5, 1.0, 3.0), kernel=kernel)
+    fe = ("doublewell", 0.5, 1.0, 3.0)
+    if kernel is None:
+        pair = _StyleDefaultKernel(sigma=0.6, kappa=1.0, fe=fe)
+        assert "kernel" not in pair.command()
+    else:
+        pair = PairSettings(sigma=0.6, kappa=1.0, fe=fe, kernel=kernel)
     with ParticleSystem(box=(L, L), positions=x0, masses=m, pair=pair, timestep=dt) as s:
         s.lmp.command("fix nve all nve")
         s.lmp.command("fix e2d all enforce2d")
@@ -364,9 +377,11 @@ def test_nve_energy_conserved_with_tapered_kernel():
     """kernel tapered (the energy-conserving kernel, C^2 at the cutoff) in NVE: the energy
     stays within 1e-3 of the largest kinetic energy over 2000 steps of dt = 0.005
     (measured 7.0e-5; O(dt^2): 6.7e-6 at dt = 0.0025), while the cut Gaussian (the
-    current default) drifts by 3.9e-3 (5.2e-3 at dt = 0.0025: it does not shrink with dt)."""
+    default of 0.1) drifts by 3.9e-3 (5.2e-3 at dt = 0.0025: it does not shrink with dt).
+    The style's default (no kernel keyword) is the tapered kernel: the same run."""
     tapered = _nve_drift("tapered")
     gaussian = _nve_drift("gaussian")
+    assert _nve_drift(None) == tapered
     assert tapered < 1e-3
     assert gaussian > 1e-3    # the measurement sees the jumps of the cut Gaussian
     assert tapered < 0.1 * gaussian
@@ -380,7 +395,7 @@ def test_cut_gaussian_warns_in_dynamics(tmp_path):
         log = tmp_path / f"log.{kernel}.{integrate}"
         S = instance(log=log)
         S.commands_string(fluid_box(5.0))
-        S.command(f"pair_style {PAIR} kernel {kernel}")
+        S.command(f"pair_style {PAIR}" + (f" kernel {kernel}" if kernel else ""))
         S.command("pair_coeff * *")
         if integrate:
             S.command("fix nve all nve")
@@ -393,6 +408,7 @@ def test_cut_gaussian_warns_in_dynamics(tmp_path):
     assert "kernel tapered" in text
     assert "cut Gaussian" not in log_of("gaussian", False)
     assert "cut Gaussian" not in log_of("tapered", True)
+    assert "cut Gaussian" not in log_of(None, True)  # the default kernel conserves energy
 
 
 # --------------------------------------------------------------------------------------
@@ -476,13 +492,14 @@ def _slab_close_fraction(pb, T=400.0, dt=0.04, Lx=4.0, Ly=16.0, every=50.0):
 
 def test_background_pressure_keeps_slab_rows():
     """A relaxing double-well slab with moving particles: without pb the particles under
-    the liquid's tension pair up (20 % closer than half a spacing by t = 50, 36 % later);
-    with pb 10 (positive pressure everywhere: min p(rho) of this double well is -2.2)
-    none do up to t = 400, and the phases keep the densities of the unchanged
-    continuum (liquid 2.99, vapor 1.03; measured)."""
+    the liquid's tension pair up (26 % closer than half a spacing by t = 50); with pb 20
+    (positive pressure everywhere: min p(rho) of this double well is -2.2) none do up to
+    t = 400, and the phases keep the densities of the unchanged continuum (liquid 2.985,
+    vapor 1.053; measured with the default tapered kernel; pb 10 lets 1.6 % pair up by
+    t = 400 with it, none with the cut Gaussian)."""
     fr0, _, _ = _slab_close_fraction(0.0, T=50.0)
     assert fr0[-1] > 0.1
-    fr, core, vapor = _slab_close_fraction(10.0)
+    fr, core, vapor = _slab_close_fraction(20.0)
     assert fr.max() == 0.0, fr
     assert core == pytest.approx(3.0, abs=0.05)
     assert vapor == pytest.approx(1.0, abs=0.08)

@@ -138,7 +138,7 @@ def eq11_case(L, dx, sigma_ratio=1.2, cutoff_ratio=None):
     x = lattice((L, L), dx)
     rho, _, _ = smooth_field(x, L)
     m = rho * dx * dx
-    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, cutoff=cutoff)
+    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, cutoff=cutoff, kernel="gaussian")
     with ParticleSystem((L, L), x, m, pair) as s:
         s.evaluate()
         F = s.forces()
@@ -221,7 +221,7 @@ def shear_wave(box, dx, sigma, eta=1.0, rho0=RHO_V, U=1e-3, decay=0.5, nsamp=20,
     every = max(1, int(round(decay / (gam_cont * dt) / nsamp)))
     nsteps = every * nsamp
 
-    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, eta=(eta, eta))
+    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, eta=(eta, eta), kernel="gaussian")
     with ParticleSystem(box, x, m, pair, timestep=dt, skin=skin) as s:
         s.evaluate()
         f_rest = float(np.abs(s.forces()).max())  # v = 0: conservative force only
@@ -351,7 +351,7 @@ def test_friction_force_static(dim, longitudinal):
     comp = 1 if longitudinal else 0
     v = np.zeros_like(x)
     v[:, comp] = U * np.sin(k * x[:, 1])
-    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, eta=(eta, eta))
+    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, eta=(eta, eta), kernel="gaussian")
     with ParticleSystem(box, x, m, pair, velocities=v) as s:
         s.evaluate()
         F = s.forces()

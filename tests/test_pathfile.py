@@ -8,7 +8,6 @@ lattice positions.  Real LAMMPS.
 
 from __future__ import annotations
 
-import math
 
 import h5py
 import numpy as np
@@ -18,7 +17,7 @@ import pyworkflow
 from pyworkflow import pathfile
 from pyworkflow.lmpsession import PairSettings, ParticleSystem
 
-from conftest import TINY_SCENE
+from conftest import TINY_SCENE, documented_kernel
 
 # the tiny scene's [fluid] and [particles] tables, written out
 SIGMA, KAPPA, FE, RC, SPACING, BOX = 0.6, 1.0, ("doublewell", 0.5, 1.0, 3.0), 1.8, 0.5, (10.0, 10.0)
@@ -115,8 +114,8 @@ def test_energies_recomputed_from_masses_and_momenta(written):
 def test_positions_and_vmax_recomputed(written):
     """particles/positions is the square lattice of spacing 0.5 offset by half a spacing
     (exact); images/vmax is max over the quadrature points (2 per spacing and axis, at
-    cell-centred offsets) of |sum_k P_k W| / sum_k m_k W with the documented cut
-    Gaussian, by brute force over all particles (1e-12 relative; 0 for the endpoint A at
+    cell-centred offsets) of |sum_k P_k W| / sum_k m_k W with the documented
+    (tapered) kernel, by brute force over all particles (1e-12 relative; 0 for the endpoint A at
     rest)."""
     _, d, _ = written
     x = d["particles/positions"]
@@ -126,14 +125,13 @@ def test_positions_and_vmax_recomputed(written):
     q = (np.arange(40) + 0.5) * SPACING / 2
     qx, qy = np.meshgrid(q, q, indexing="ij")
     pts = np.stack([qx.ravel(), qy.ravel()], axis=1)
-    c = 1.0 / (math.pi * SIGMA**2 * (1.0 - math.exp(-(RC / SIGMA) ** 2)))
     box = np.asarray(BOX)
     Ws = []
     for chunk in np.array_split(pts, 8):
         dx = chunk[:, None, :] - x[None, :, :]
         dx -= box * np.round(dx / box)
         r2 = np.sum(dx * dx, axis=-1)
-        Ws.append(np.where(r2 < RC * RC, c * np.exp(-r2 / SIGMA**2), 0.0))
+        Ws.append(documented_kernel(r2, SIGMA, RC, 2))
     for k in range(len(d["images/mass"])):
         m, P = d["images/mass"][k], d["images/momentum"][k]
         vmax = max(float(np.sqrt(np.max(np.sum(((W @ P) / (W @ m)[:, None]) ** 2, axis=1)))) for W in Ws)

@@ -41,7 +41,7 @@ sigma = 0.6
 [path]
 images = 8
 dt = 0.1
-relax_max_iter = 400
+relax_max_iter = 2000
 relax_patience = 100
 max_iter = 300
 [dynamics]

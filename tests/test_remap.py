@@ -95,5 +95,5 @@ def test_lattices_and_kernel_normalization():
     # c normalizes the integral over the ball of radius rc (radial quadrature)
     r = np.linspace(0, 1.8, 200001)
     for dim, shell in ((2, 2 * np.pi * r), (3, 4 * np.pi * r**2)):
-        c = norm(dim, 0.6, 1.8)
+        c = norm(dim, 0.6, 1.8, taper=False)
         assert np.trapezoid(c * np.exp(-r**2 / 0.36) * shell, r) == pytest.approx(1.0, rel=1e-9)

@@ -272,7 +272,7 @@ def test_normalization_conserves_mass_and_momentum_on_irregular_cells(lattice_ki
     else:
         box = (L, L)
         x = square_lattice(box, H, jitter=0.2, rng=7)
-    k = Kernel(2, SIGMA, RC)
+    k = Kernel(2, SIGMA, RC, False)
     raw = Geometry(x, box, k, H, 4, normalize=False)
     g = Geometry(x, box, k, H, 4)
     assert np.abs(np.asarray(raw.B.sum(axis=0)).ravel() - 1).max() > 1e-6
