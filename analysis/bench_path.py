@@ -97,14 +97,21 @@ def child_peak(text, iters):
 
 
 def table_split(quick):
-    sc = S.parse(scene_text())
-    w, lam = iteration_time(sc, 20 if not quick else 5)
-    k = sc.path.images - 2
     print("Table 1. One string iteration, main-job scene (1,600 particles, 20 images)")
-    print(f"  wall {w * 1e3:.2f} ms; LAMMPS {lam * 1e3:.2f} ms ({k} evaluations, {lam / k * 1e3:.3f} ms "
-          f"each); Python {(w - lam) * 1e3:.2f} ms = {(w - lam) / lam * 100:.0f} % of LAMMPS; "
-          f"iteration / LAMMPS = {w / lam:.2f}")
-    return dict(wall=w, lammps=lam)
+    res = {}
+    for engine in ("per-image", "multi-image"):
+        sc = S.parse(scene_text(engine=f'"{engine}"'))
+        w, lam = iteration_time(sc, 20 if not quick else 5)
+        k = sc.path.images - 2
+        res[engine] = dict(wall=w, lammps=lam)
+        print(f"  {engine:<11}: wall {w * 1e3:.2f} ms; LAMMPS {lam * 1e3:.2f} ms ({k} images, "
+              f"{lam / k * 1e3:.3f} ms each); Python {(w - lam) * 1e3:.2f} ms = "
+              f"{(w - lam) / w * 100:.0f} % of the iteration", flush=True)
+    ref = res["per-image"]["lammps"]
+    w = res["multi-image"]["wall"]
+    print(f"  iteration (multi-image) / per-image LAMMPS time of its images = {w / ref:.2f} "
+          f"(goal <= 1.25); LAMMPS part {ref / res['multi-image']['lammps']:.2f}x faster")
+    return dict(wall=w, lammps=res["multi-image"]["lammps"], per_image=res["per-image"])
 
 
 def table_scaling(quick):

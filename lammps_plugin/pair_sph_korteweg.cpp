@@ -45,6 +45,7 @@ using namespace SPHK;
 // internal fix property/atom instances that hold the named per-atom outputs
 static const char *const RHO_FIX = "SPHK_RHO";
 static const char *const SPLIT_FIX = "SPHK_SPLIT";
+static const char *const IMAGE_FIX = "SPHK_IMAGES";
 
 /* ---------------------------------------------------------------------- */
 
@@ -70,10 +71,17 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
+  nimages = 1;
   wnorm = w0 = 0.0;
   warned_energy = warned_min = 0;
 
   nmax = 0;
+  mimg = vimg = fcimg = ffimg = muimg = nullptr;
+  eimage = nullptr;
+  nactive = 0.0;
+  energy_last = 0.0;
+  own_image_fix = 0;
+  reuse_pairs = 0;
   mass = nullptr;
   rho = nullptr;
   grad = nullptr;
@@ -113,6 +121,7 @@ PairSPHKorteweg::~PairSPHKorteweg()
   memory->destroy(pair_w);
   memory->destroy(pair_first);
   memory->destroy(pair_last);
+  delete[] eimage;
   if (allocated) {
     memory->destroy(setflag);
     memory->destroy(cutsq);
@@ -120,6 +129,7 @@ PairSPHKorteweg::~PairSPHKorteweg()
   // the internal fixes go with the style that made them (modify outlives force)
   if (modify) {
     if (own_split_fix && modify->get_fix_by_id(SPLIT_FIX)) modify->delete_fix(SPLIT_FIX);
+    if (own_image_fix && modify->get_fix_by_id(IMAGE_FIX)) modify->delete_fix(IMAGE_FIX);
     if (own_rho_fix && modify->get_fix_by_id(RHO_FIX)) modify->delete_fix(RHO_FIX);
   }
 }
@@ -142,6 +152,13 @@ void PairSPHKorteweg::make_storage()
     modify->add_fix(std::string(SPLIT_FIX) +
                     " all property/atom d2_sphk_fc 3 d2_sphk_ff 3 d_sphk_mu writedata no");
     own_split_fix = 1;
+  }
+  if (nimages > 1 && atom->find_custom("sphk_mimg", flag, cols) < 0) {
+    const int K = nimages;
+    modify->add_fix(fmt::format("{} all property/atom d2_sphk_mimg {} d2_sphk_vimg {} "
+                                "d2_sphk_fcimg {} d2_sphk_ffimg {} d2_sphk_muimg {} writedata no",
+                                IMAGE_FIX, K, 3 * K, 3 * K, 3 * K, K));
+    own_image_fix = 1;
   }
 }
 
@@ -191,6 +208,23 @@ void PairSPHKorteweg::grow_peratom()
     fcons = atom->darray[ifc];
     ffric = atom->darray[iff];
     mu = atom->dvector[imu];
+  }
+  if (nimages > 1) {
+    const char *names[5] = {"sphk_mimg", "sphk_vimg", "sphk_fcimg", "sphk_ffimg", "sphk_muimg"};
+    const int want[5] = {nimages, 3 * nimages, 3 * nimages, 3 * nimages, nimages};
+    double **arr[5];
+    for (int q = 0; q < 5; q++) {
+      const int idx = atom->find_custom(names[q], flag, cols);
+      if (idx < 0 || flag != 1 || cols != want[q])
+        error->all(FLERR, "Pair sph/korteweg: per-atom property {} of 'images {}' was deleted "
+                          "or changed", names[q], nimages);
+      arr[q] = atom->darray[idx];
+    }
+    mimg = arr[0];
+    vimg = arr[1];
+    fcimg = arr[2];
+    ffimg = arr[3];
+    muimg = arr[4];
   }
 }
 
@@ -255,10 +289,71 @@ void PairSPHKorteweg::compute(int eflag, int vflag)
 {
   ev_init(eflag, vflag);
   grow_peratom();
-  fill_masses();
-  prepare_pairs();
-  compute_serial_passes();
+  if (nimages > 1 && nactive != 0.0) {
+    compute_images();
+  } else {    // one image: rmass (or per-type masses) and v
+    fill_masses();
+    prepare_pairs();
+    compute_serial_passes();
+  }
   if (vflag_fdotr) virial_fdotr_compute();
+}
+
+/* ----------------------------------------------------------------------
+   multi-image mode ('images K'): the first nactive images of the per-atom columns,
+   one after the other, at the same positions: image k's masses m_i = mimg[i][k] and
+   velocities v_i = vimg[i][3k..3k+2] (local atoms; ghosts by forward communication)
+   give fcimg, ffimg, muimg (local atoms) and eimage[k] = F_h.  The pairs within the
+   cutoff and their kernel values are found once (first image) and reused.  nactive = 0
+   (the default) gives the ordinary call on rmass and v instead.  On return
+   atom->f, rmass-independent outputs and the energy tally hold the last image.
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::compute_images()
+{
+  const int K = nimages;
+  const int nact = (int) nactive;
+  if (nact < 1 || nact > K || (double) nact != nactive)
+    error->one(FLERR, "Pair sph/korteweg: nactive = {} must be an integer in [1, {}]", nactive, K);
+  const int nlocal = atom->nlocal;
+  const int nall = nlocal + atom->nghost;
+  double **v = atom->v;
+  double **f = atom->f;
+  prepare_pairs();
+  for (int k = 0; k < nact; k++) {
+    if (k > 0) {
+      // every image starts from a clean tally; the last image's stays
+      memset(&f[0][0], 0, sizeof(double) * 3 * nall);
+      eng_vdwl = 0.0;
+      if (vflag_global)
+        for (int q = 0; q < 6; q++) virial[q] = 0.0;
+      if (eflag_atom) memset(eatom, 0, sizeof(double) * nall);
+      if (vflag_atom) memset(&vatom[0][0], 0, sizeof(double) * 6 * nall);
+    }
+    for (int i = 0; i < nlocal; i++) {
+      mass[i] = mimg[i][k];
+      v[i][0] = vimg[i][3 * k];
+      v[i][1] = vimg[i][3 * k + 1];
+      v[i][2] = vimg[i][3 * k + 2];
+    }
+    comm_stage = COMM_MASS;
+    comm->forward_comm(this, 1);
+    if (friction_flag) {
+      comm_stage = COMM_VEL;
+      comm->forward_comm(this, 3);
+    }
+    reuse_pairs = k > 0;
+    compute_serial_passes();
+    reuse_pairs = 0;
+    eimage[k] = energy_last;    // this rank's part of F_h (one rank: all of it)
+    for (int i = 0; i < nlocal; i++) {
+      for (int a = 0; a < 3; a++) {
+        fcimg[i][3 * k + a] = fcons[i][a];
+        ffimg[i][3 * k + a] = ffric[i][a];
+      }
+      muimg[i][k] = mu[i];
+    }
+  }
 }
 
 /* ----------------------------------------------------------------------
@@ -297,6 +392,7 @@ void PairSPHKorteweg::compute_serial_passes()
   double energy = 0.0;
   coefficients_range(0, inum, energy);
   if (eflag_global) eng_vdwl += energy;
+  energy_last = energy;
   comm_stage = COMM_COEF;
   comm->forward_comm(this, 5);
 
@@ -357,6 +453,40 @@ void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
   int **firstneigh = list->firstneigh;
   double *arho = acc.rho;
   double(*agrad)[3] = acc.grad;
+
+  if (reuse_pairs) {
+    // the same positions as the previous image: the pairs and W from pair_j, pair_w
+    for (int ii = iifrom; ii < iito; ii++) {
+      const int i = ilist[ii];
+      const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
+      const double mi = mass[i];
+      double ri = mi * w0, gx = 0.0, gy = 0.0, gz = 0.0;
+      for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
+        const int j = pair_j[k];
+        const double w = pair_w[k];
+        const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
+        const double rsq = dx * dx + dy * dy + dz * dz;
+        const double mj = mass[j];
+        double dw, g2;
+        kern.derivs(rsq, w, dw, g2);
+        ri += mj * w;
+        gx -= mj * dw * dx;
+        gy -= mj * dw * dy;
+        gz -= mj * dw * dz;
+        if (newton || j < nlocal) {
+          arho[j] += mi * w;
+          agrad[j][0] += mi * dw * dx;
+          agrad[j][1] += mi * dw * dy;
+          agrad[j][2] += mi * dw * dz;
+        }
+      }
+      arho[i] += ri;
+      agrad[i][0] += gx;
+      agrad[i][1] += gy;
+      agrad[i][2] += gz;
+    }
+    return;
+  }
 
   for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
@@ -700,6 +830,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
+  nimages = 1;
   fe = FreeEnergy();
   visc = Viscosity();
   int have_fe = 0, have_etarho = 0, have_cutoff = 0;
@@ -835,6 +966,13 @@ void PairSPHKorteweg::settings(int narg, char **arg)
       need(iarg, 1, "pb");
       pb = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
       iarg += 2;
+    } else if (kw == "images") {
+      need(iarg, 1, "images");
+      nimages = utils::inumeric(FLERR, arg[iarg + 1], false, lmp);
+      if (nimages < 1)
+        error->all(FLERR, "Pair style sph/korteweg: images = {} must be a positive integer",
+                   arg[iarg + 1]);
+      iarg += 2;
     } else if (kw == "split") {
       need(iarg, 1, "split");
       split_flag = utils::logical(FLERR, arg[iarg + 1], false, lmp);
@@ -849,6 +987,19 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     error->all(FLERR, "Pair style sph/korteweg: missing 'fe doublewell A rho_v rho_l' "
                       "(or 'fe vdw kT a b')");
   if (!have_cutoff) cut_global = 3.0 * sigma;
+  if (nimages > 1 && !split_flag)
+    error->all(FLERR, "Pair style sph/korteweg: 'images {}' needs 'split yes' (the per-image "
+                      "outputs are the split forces)", nimages);
+  if (nimages > 1 && kT > 0.0)
+    error->all(FLERR, "Pair style sph/korteweg: 'images {}' evaluates images at fixed "
+                      "positions and has no noise: drop 'temp'", nimages);
+  delete[] eimage;
+  eimage = nullptr;
+  if (nimages > 1) {
+    eimage = new double[nimages];
+    for (int k = 0; k < nimages; k++) eimage[k] = 0.0;
+  }
+  nactive = 0.0;    // until set through extract("nactive"): the ordinary one-image call
   if (!(cut_global > sigma))
     error->all(FLERR, "Pair style sph/korteweg: cutoff = {} must be larger than sigma = {}",
                cut_global, sigma);
@@ -1100,6 +1251,14 @@ int PairSPHKorteweg::pack_forward_comm(int n, int *list, double *buf, int /*pbc_
   int m = 0;
   if (comm_stage == COMM_MASS) {
     for (int k = 0; k < n; k++) buf[m++] = mass[list[k]];
+  } else if (comm_stage == COMM_VEL) {
+    double **v = atom->v;
+    for (int k = 0; k < n; k++) {
+      const int j = list[k];
+      buf[m++] = v[j][0];
+      buf[m++] = v[j][1];
+      buf[m++] = v[j][2];
+    }
   } else {
     for (int k = 0; k < n; k++) {
       const int j = list[k];
@@ -1119,6 +1278,13 @@ void PairSPHKorteweg::unpack_forward_comm(int n, int first, double *buf)
   const int last = first + n;
   if (comm_stage == COMM_MASS) {
     for (int i = first; i < last; i++) mass[i] = buf[m++];
+  } else if (comm_stage == COMM_VEL) {
+    double **v = atom->v;
+    for (int i = first; i < last; i++) {
+      v[i][0] = buf[m++];
+      v[i][1] = buf[m++];
+      v[i][2] = buf[m++];
+    }
   } else {
     double *arho = atom->rho_flag ? atom->rho : nullptr;
     for (int i = first; i < last; i++) {
@@ -1202,6 +1368,8 @@ void *PairSPHKorteweg::extract(const char *str, int &dim)
   if (strcmp(str, "cutoff") == 0) return (void *) &cut_global;
   if (strcmp(str, "wnorm") == 0) return (void *) &wnorm;
   if (strcmp(str, "pb") == 0) return (void *) &pb;
+  if (strcmp(str, "nactive") == 0) return (void *) &nactive;    // writable: images to evaluate
+  if (strcmp(str, "eimage") == 0 && eimage) return (void *) eimage;    // K energies (F_h)
   return nullptr;
 }
 

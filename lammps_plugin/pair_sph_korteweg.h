@@ -63,6 +63,19 @@ class PairSPHKorteweg : public Pair {
   int taper_flag;        // kernel tapered (C^2 at the cutoff) instead of the cut Gaussian
   int noise_uniform;     // pair noise from uniform numbers (default) or Box-Muller ('noise gaussian')
   double pb;             // background pressure P0 added to p (f -> f - P0)
+  int nimages;           // 'images K': K images (mass, velocity columns) per force call
+
+  // multi-image mode (images K > 1, at fixed positions): per-atom columns
+  // d2_sphk_mimg (K) and d2_sphk_vimg (3K) in, d2_sphk_fcimg (3K), d2_sphk_ffimg (3K),
+  // d2_sphk_muimg (K) out; eimage[k] = F_h of image k; the first nactive images are
+  // evaluated (library interface: extract("nactive"), a double, 1 <= nactive <= K;
+  // 0, the default, is the ordinary call on rmass and v)
+  double **mimg, **vimg, **fcimg, **ffimg, **muimg;
+  double *eimage;
+  double nactive;
+  double energy_last;    // F_h of this rank's atoms from the last compute_serial_passes
+  int own_image_fix;
+  int reuse_pairs;       // density_range reads pair_j / pair_w of the previous image
 
   // derived
   SPHK::Kernel kern;
@@ -98,7 +111,7 @@ class PairSPHKorteweg : public Pair {
   bigint *pair_first, *pair_last;
 
   int comm_stage;    // which quantities pack/unpack move
-  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT };
+  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL };
 
   void allocate();
   void make_storage();
@@ -110,6 +123,7 @@ class PairSPHKorteweg : public Pair {
   void coefficients_range(int iifrom, int iito, double &energy);
   void density_range(int iifrom, int iito, Accum &acc);
   void compute_serial_passes();
+  void compute_images();
   void dispatch_force(int iifrom, int iito, Accum &acc);
   void energy_warnings();
 

@@ -83,6 +83,10 @@ void PairSPHKortewegOMP::grow_thread_buffers(int nthreads, int nall)
 
 void PairSPHKortewegOMP::compute(int eflag, int vflag)
 {
+  if (nimages > 1 && nactive != 0.0) {    // the multi-image mode runs on one thread
+    PairSPHKorteweg::compute(eflag, vflag);
+    return;
+  }
   ev_init(eflag, vflag);
   grow_peratom();
   fill_masses();

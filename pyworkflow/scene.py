@@ -186,6 +186,8 @@ class PathSettings:
     # explicit with a [shear] table (measured: 3.4x fewer iterations on the main job,
     # 2.8x more and another fixed point on shear-2d)
     anderson_memory: int = 20  # iterates the Anderson stepper remembers
+    engine: str = "multi-image"  # "multi-image": all images of a rank in one LAMMPS run
+    # (pair_style ... images K); "per-image": one run per image (the reference; same result)
 
 
 @dataclass
@@ -562,6 +564,7 @@ def validate(s: Scene) -> Scene:
     _choice(pa.reparam, "path.reparam", ("linear", "cubic"))
     _choice(pa.stepper, "path.stepper", ("auto", "explicit", "anderson"))
     _int(pa.anderson_memory, "path.anderson_memory", minimum=1)
+    _choice(pa.engine, "path.engine", ("multi-image", "per-image"))
     _auto_or_num(pa.droplet_radius, "path.droplet_radius", positive=True)
     if pa.droplet_radius != "auto" and 2 * pa.droplet_radius >= min(s.box):
         raise SceneError(f"'path.droplet_radius' = {pa.droplet_radius} does not fit in the box")
