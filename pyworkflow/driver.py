@@ -77,7 +77,68 @@ def _write(out, state):
         pathfile.write(out, state)
 
 
+STEP_RETRIES = 3  # an unstable endpoint relaxation is retried at dt/4, dt/16, dt/64
+
+
+def scaled_scene(sc: Scene, f: float) -> Scene:
+    """The scene with the relaxation step multiplied by ``f`` and its iteration limit
+    divided by it (the same pseudo-time): a numeric path.relax_dt alone, or, with
+    relax_dt = "auto" (the relaxation uses path.dt), path.dt and max_iter as well.  The
+    scene text (``source``) is unchanged."""
+    if f == 1.0:
+        return sc
+    from dataclasses import replace
+
+    pa = sc.path
+    kw = dict(relax_max_iter=int(round(pa.relax_max_iter / f)))
+    if pa.relax_dt == "auto":
+        kw.update(dt=pa.dt * f, max_iter=int(round(pa.max_iter / f)))
+    else:
+        kw.update(relax_dt=pa.relax_dt * f)
+    return replace(sc, path=replace(pa, **kw))
+
+
 def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
+    """:func:`relax_endpoints_at` with an automatic step: when a relaxation blows up
+    before reaching any usable state (a non-positive mass, a non-finite rate: the
+    explicit step is above the stability limit, which scales as spacing^2 / eta and
+    with the interface stiffness), both endpoints are relaxed again with the step
+    divided by 4 (path.relax_dt, or path.dt when relax_dt is "auto": then the string's
+    step too; :func:`scaled_scene`), up to :data:`STEP_RETRIES` times, with a warning.
+    Returns the endpoints as :func:`relax_endpoints_at` and ``"step_scale"``: the
+    factor used (1 when the scene's step was stable)."""
+    sc = su.scene if scene is None else scene
+    f = 1.0
+    times = []  # pseudo-time of each breakdown
+    for attempt in range(STEP_RETRIES + 1):
+        try:
+            out = relax_endpoints_at(su, quiet, scaled_scene(sc, f))
+            out["step_scale"] = f
+            return out
+        except FloatingPointError as e:
+            times.append(getattr(e, "pseudo_time", None))
+            if attempt == STEP_RETRIES:
+                if None not in times[1:] and max(times[1:]) < 2.0 * min(times[1:]):
+                    # the breakdown time stopped shrinking with the step: not the step
+                    raise FloatingPointError(
+                        f"the endpoint relaxation breaks down at the same pseudo-time "
+                        f"(t = {min(times[1:]):.3g} ... {max(times[1:]):.3g}) whatever the step "
+                        f"(path.dt x 1/4 ... 1/{4 ** STEP_RETRIES}): an instability of the "
+                        f"discrete flow, not of the time step; this discretization cannot "
+                        f"hold the scene's droplet (refine particles.spacing or raise "
+                        f"particles.sigma / spacing)") from e
+                raise
+            pa = scaled_scene(sc, f).path
+            auto = pa.relax_dt == "auto"
+            dt = pa.dt if auto else pa.relax_dt
+            key = "path.dt (relax_dt = \"auto\")" if auto else "path.relax_dt"
+            if _root():
+                _warn(f"{e}; retrying the endpoint relaxation with a step of {dt / 4:.4g} "
+                      f"({key} x {f / 4:g}; set a smaller one in the scene to skip this)")
+            f /= 4
+
+
+def relax_endpoints_at(su: Setup, quiet=False, scene: Scene | None = None):
     """Relaxed endpoints A and B of the scene's kinds (:func:`endpoints.for_scene`:
     vapor and droplet, or sheared vapor III and sheared droplet IV): dict name ->
     dict(m, P, info, kind).
@@ -195,7 +256,8 @@ def _unpack(v, st: PathString):
     st.P[1:-1] = v[K2 * n:].reshape(st.P[1:-1].shape)
 
 
-def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref, stepper=None):
+def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref, stepper=None,
+           step_scale=1.0):
     fl = su.flow
     H, F = step.H, step.F
     kin = fl.kinetic(st.M, st.P)
@@ -209,6 +271,7 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
         method=sc.path.method, climbing=st.climbing, scene=sc.source,
         history={k: list(v) for k, v in hist.items()},
         stepper=None if stepper is None else stepper.state(),
+        step_scale=step_scale,
     )
 
 
@@ -362,14 +425,16 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         ref = old.residual_ref if np.isfinite(old.residual_ref) else None
         it0 = old.iteration
         climbing = old.climbing
+        f = old.step_scale  # the step the run was started with (automatic reduction)
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
         good = old
         _say(f"resuming {out} at iteration {it0}" + (" (endpoints relaxed)" if it0 == 0 else ""), quiet)
     else:
         ctx["phase"] = "endpoint relaxation"
         e = relax_endpoints(su, quiet, sc)
+        f = e.pop("step_scale")
         guard.defer = True
-        _check_endpoints(su, sc, e)
+        _check_endpoints(su, scaled_scene(sc, f), e)
         M, P = linear_string(e["A"]["m"], e["A"]["P"], e["B"]["m"], e["B"]["P"], pa.images)
         ends = {"A": e["A"]["info"]["residual"], "B": e["B"]["info"]["residual"]}
         ref = None
@@ -377,6 +442,8 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         climbing = False
         good = None
     guard.defer = True
+    sc = scaled_scene(sc, f)  # path.dt as the endpoint relaxation found it stable
+    pa = sc.path
     ctx["phase"] = "string iteration"
     fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
     FA, FB = fend.free_energy
@@ -385,7 +452,8 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
     st.iteration = it0
     st.climbing = climbing
     if good is None:  # checkpoint of the relaxed endpoints and the initial string
-        good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan)
+        good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan,
+                      step_scale=f)
         good.phase = "relaxed"
         _write(out, good)
         ctx["checkpoint"] = True
@@ -442,7 +510,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
             sig = su.engine.ctx.agree_signal(guard.received)  # every rank stops together
             if (st.iteration % pa.checkpoint_every == 0 or sig is not None
                     or time.monotonic() - last_ck >= pa.checkpoint_seconds):
-                good = _state(su, sc, st, step, hist, ends, False, ref, stepper)
+                good = _state(su, sc, st, step, hist, ends, False, ref, stepper, step_scale=f)
                 good.phase = "string"
                 _write(out, good)
                 last_ck = time.monotonic()
@@ -452,7 +520,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
     # final energies of the state as it is now (after the last update)
     final = _evaluated(st, step.residual if step else np.nan, step.climbing if step else False)
     res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0,
-                 None if converged else stepper)
+                 None if converged else stepper, step_scale=f)
     res.phase = "final"
     finite = all(np.all(np.isfinite(np.asarray(a, dtype=float)))
                  for a in (res.energy, res.vmax, res.mass, res.momentum))

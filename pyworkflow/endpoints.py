@@ -218,8 +218,10 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
             if best is not None:
                 stop = "unstable"
                 break
-            raise FloatingPointError(f"endpoint relaxation diverged at iteration {it} "
-                                     f"(|b| = {r:.3e}); lower path.relax_dt = {dt}")
+            e = FloatingPointError(f"endpoint relaxation diverged at iteration {it} "
+                                   f"(|b| = {r:.3e}); lower path.relax_dt = {dt}")
+            e.pseudo_time = it * dt
+            raise e
         if r <= tol * scale:
             best = (r, M, PP, fr, it)
             stop = "tolerance"
@@ -241,8 +243,10 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
             if best is not None:
                 stop = "unstable"
                 break
-            raise FloatingPointError(f"endpoint relaxation produced a non-positive mass at "
-                                     f"iteration {it}; lower path.relax_dt = {dt}")
+            e = FloatingPointError(f"endpoint relaxation produced a non-positive mass at "
+                                   f"iteration {it}; lower path.relax_dt = {dt}")
+            e.pseudo_time = it * dt  # when it broke down, in the flow's own time
+            raise e
         M, PP = Mn, Pn
     if best is None:  # stopped before the first window ended
         best = (r, M, PP, fr, it)

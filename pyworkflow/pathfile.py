@@ -61,6 +61,8 @@ class PathState:
     history: dict = field(default_factory=lambda: {"residual": [], "barrier": [], "wall_time": []})
     stepper: dict | None = None  # group "stepper": the history of an accelerated stepper
     # (pyworkflow.stepper.Anderson.state), so that --resume continues bit for bit
+    step_scale: float = 1.0  # attribute "step_scale": the factor the driver applied to
+    # path.dt and path.relax_dt (1, or 1/4^k after k unstable endpoint relaxations)
     phase: str = ""  # attribute "phase": "relaxed" (endpoints relaxed, string not iterated
     # yet), "string" (a checkpoint of the iteration), "final" (the result); see read_checked
 
@@ -89,6 +91,7 @@ def _write_file(tmp, st: PathState):
             f.attrs[k] = float(getattr(st, k))
         f.attrs["method"] = st.method
         f.attrs["climbing"] = bool(st.climbing)
+        f.attrs["step_scale"] = float(st.step_scale)
         f.attrs["version"] = __version__
         if st.phase:
             f.attrs["phase"] = st.phase
@@ -136,6 +139,7 @@ def read(path) -> PathState:
             residual_B=float(a.get("residual_B", np.nan)),
             method=str(a.get("method", "")),
             climbing=bool(a.get("climbing", False)),
+            step_scale=float(a.get("step_scale", 1.0)),
             scene=str(a["scene"]),
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
             stepper=({**{k: f["stepper"][k][...] for k in f["stepper"]}, **dict(f["stepper"].attrs)}

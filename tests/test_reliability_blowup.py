@@ -114,16 +114,51 @@ def test_heating_check_in_the_library():
 
 
 def test_endpoint_relaxation_blowup_is_exit_3(tmp_path, capsys):
-    """relax_dt = 0.3 (3 x the stable 0.1): the relaxation produces a non-positive mass
-    (iteration 7, measured) -> exit 3 naming path.relax_dt, and no path file pretends to
-    be a result.  (sigma = 0.8 spacing, used before to make it stiffer, is now refused by
-    the path's discretization check.)"""
+    """relax_dt = 300: unstable also after the three automatic reductions (x 1/4, 1/16,
+    1/64: 4.7 is still 47 x the stable 0.1) -> three warnings, then exit 3 naming
+    path.relax_dt, and no path file pretends to be a result."""
     sc = tmp_path / "s.toml"
-    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=400, extra="").replace("relax_dt = 0.1", "relax_dt = 0.3"))
+    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=400, extra="").replace("relax_dt = 0.1", "relax_dt = 300.0"))
     out = tmp_path / "p.h5"
-    rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
-    assert rc == 3 and "path.relax_dt" in last, last
+    rc = cli.main(["path", str(sc), "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Traceback" not in "\n".join(err)
+    assert rc == 3 and "path.relax_dt" in err[-1], err[-1]
+    assert sum("retrying the endpoint relaxation" in ln for ln in err) == 3
     assert not out.exists()
+
+
+def test_unstable_relaxation_step_is_reduced_automatically(tmp_path, capsys):
+    """dt = 0.3 with relax_dt = "auto" (3 x the stable 0.1; a non-positive mass at
+    iteration 6): the driver warns and relaxes again with path.dt x 1/4 (and the
+    iteration limits x 4), the string runs at that step too, and the path converges;
+    the file records step_scale = 0.25,
+    and a run interrupted after the relaxation resumes with the reduced step, bit for
+    bit the uninterrupted run."""
+    from pyworkflow import pathfile
+    import numpy as np
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(TINY.format(sigma=0.6, dt=0.3, relax=400, extra="").replace("relax_dt = 0.1\n", "")
+                  .replace("max_iter = 200", "max_iter = 400"))
+    full = tmp_path / "full.h5"
+    rc = cli.main(["path", str(sc), "-o", str(full), "--quiet"])
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert err.count("retrying the endpoint relaxation with a step of 0.075") == 1, err
+    assert rc == 0, err
+    a = pathfile.read_checked(full)
+    assert a.converged and a.step_scale == 0.25 and a.barrier > 0
+    part = tmp_path / "part.h5"
+    assert cli.main(["path", str(sc), "-o", str(part), "--quiet", "--max-iter", "20"]) == 2
+    capsys.readouterr()
+    assert pathfile.read_checked(part).step_scale == 0.25
+    assert cli.main(["path", str(sc), "-o", str(part), "--quiet", "--resume"]) == 0
+    capsys.readouterr()
+    b = pathfile.read_checked(part)
+    assert b.step_scale == 0.25
+    assert b.iteration == a.iteration and b.barrier == a.barrier
+    assert np.array_equal(b.mass, a.mass) and np.array_equal(b.momentum, a.momentum)
 
 
 def test_string_blowup_is_exit_3_and_keeps_the_relaxed_checkpoint(tmp_path, capsys):
@@ -154,3 +189,37 @@ def test_dissolved_droplet_is_exit_1(tmp_path, capsys):
     rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
     assert rc == 1 and "'path.droplet_radius'" in last and "dissolved" in last, last
     assert not os.path.exists(out)
+
+
+RATIO100 = """
+name = "ratio100"
+dimension = 2
+box = [30.0, 30.0]
+[fluid]
+A = 2e-4
+rho_v = 1.0
+rho_l = 100.0
+kappa = 0.98
+rho_mean = 10.0
+eta = [3.0, 30.0]
+[particles]
+spacing = 0.5
+sigma = 0.6
+[path]
+images = 7
+"""
+
+
+def test_instability_of_the_discretization_is_not_blamed_on_the_step(tmp_path, capsys):
+    """Density ratio 100 at spacing w/2: the droplet's relaxation breaks down at the same
+    pseudo-time t = 1.2 at every step (iterations 97, 379, 1512 at dt/4, /16, /64;
+    measured), so after the retries the error says that it is the discretization, not
+    the step, and names the particle keys (exit 3, no file)."""
+    sc = tmp_path / "r100.toml"
+    sc.write_text(RATIO100)
+    out = tmp_path / "p.h5"
+    rc = cli.main(["path", str(sc), "-o", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 3, err[-1]
+    assert "not of the time step" in err[-1] and "particles.spacing" in err[-1], err[-1]
+    assert not out.exists()
