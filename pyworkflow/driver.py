@@ -167,7 +167,8 @@ def relax_endpoints_at(su: Setup, quiet=False, scene: Scene | None = None):
                 bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
 
         m, P, info = endpoints.relax(su.flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
-                                     patience=endpoints.patience(sc, dt), ref=ref, progress=prog)
+                                     patience=endpoints.patience(sc, dt), ref=ref, progress=prog,
+                                     stepper=make_relax_stepper(su.flow, sc))
         if bar is not None:
             bar.close()
         if ref is None:
@@ -211,7 +212,8 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
                     bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
 
             m, P, info = endpoints.relax(flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
-                                         patience=endpoints.patience(sc, dt), ref=ref, progress=prog)
+                                         patience=endpoints.patience(sc, dt), ref=ref, progress=prog,
+                                         stepper=make_relax_stepper(flow, sc))
             if bar is not None:
                 bar.close()
             mine[name] = ("ok", dict(m=m, P=P, info=info, kind=ep.kind))
@@ -234,6 +236,19 @@ def _bar(total, desc, quiet):
     """A progress bar on a terminal, a periodic status line in a log, None if quiet
     (and on every rank but 0 under mpirun)."""
     return progress.bar(total, desc, quiet or not _root())
+
+
+def make_relax_stepper(flow: Flow, sc: Scene):
+    """A fresh stepper for one endpoint relaxation (:func:`stepper.relax_kind_of`), in
+    the metric of one image (masses must stay positive); None for the plain step."""
+    from .stepper import relax_kind_of
+
+    kind = relax_kind_of(sc)
+    if kind == "explicit":
+        return None
+    n, d = flow.g.n, flow.g.dim
+    w = np.concatenate([flow.w, flow.lam * np.repeat(flow.w, d)])
+    return make_stepper(sc.path, w, positive=slice(0, n), kind=kind)
 
 
 def make_path_stepper(su: Setup, sc: Scene):

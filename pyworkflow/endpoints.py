@@ -187,11 +187,13 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     of smallest |b| after the first window (earlier dips are transients).
 
     ``stepper``: a :mod:`pyworkflow.stepper` stepper of the explicit step
-    x -> x + dt b(x) (x = the masses and momenta; default: the plain step).  The
-    driver relaxes with the plain step on purpose: it is the physical downhill flow,
-    which only goes to stable states, where an accelerated fixed-point iteration may
-    converge to an unstable stationary point (measured: a subcritical droplet that the
-    downhill flow dissolves is held near the critical nucleus by Anderson mixing).
+    x -> x + dt b(x) (x = the masses and momenta; default: the plain step).  An
+    accelerated fixed-point iteration alone may converge to an unstable stationary
+    point (measured: a subcritical droplet that the downhill flow dissolves is held
+    near the critical nucleus by plain Anderson mixing), so an accelerated step is
+    kept only if H = F_h + kinetic energy did not rise (H falls along the downhill
+    flow of an unforced scene and is highest at the nucleus); otherwise the plain step
+    is taken and the stepper's history dropped (counted in ``info["rejected"]``).
 
     Returns (m, P, info): info = dict(residual (relative to scale), abs_residual,
     iterations, best_iteration, H (energy), history (|b| per iteration), converged,
@@ -205,10 +207,23 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     stop = "max_iter"
     W = max(1, int(patience))
     best = None  # (|b|, M, P, forces, iteration)
+    accel = stepper is not None and stepper.name != "explicit"
+    guard = None  # (H before, explicit candidate) of an accelerated step under test
+    rejected = 0
     for it in range(max_iter + 1):
         fr = flow.forces(M, PP)
         bm, bP = flow.rates(M, PP, fr, [1.0])
         r = float(flow.norm(bm, bP)[0])
+        if guard is not None:  # keep an accelerated step only if it went downhill in H
+            Hn = float(fr.potential[0] + flow.kinetic(M, PP)[0])
+            if not (np.isfinite(r) and Hn <= guard[0] + 1e-12 * abs(guard[0])):
+                M, PP = guard[1], guard[2]  # the plain step instead, history dropped
+                stepper.reset()
+                rejected += 1
+                fr = flow.forces(M, PP)
+                bm, bP = flow.rates(M, PP, fr, [1.0])
+                r = float(flow.norm(bm, bP)[0])
+            guard = None
         if scale is None:
             scale = max(r, ref or 0.0) or 1.0
         hist.append(r)
@@ -235,10 +250,13 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
             break
         Mn = M + dt * bm
         Pn = PP + dt * bP
-        if stepper is not None and stepper.name != "explicit":
+        if accel:
             v = stepper.next(np.concatenate([M.ravel(), PP.ravel()]),
                              np.concatenate([Mn.ravel(), Pn.ravel()]))
-            Mn, Pn = v[:n].reshape(M.shape), v[n:].reshape(PP.shape)
+            Mx, Px = v[:n].reshape(M.shape), v[n:].reshape(PP.shape)
+            if not (np.array_equal(Mx, Mn) and np.array_equal(Px, Pn)):
+                guard = (float(fr.potential[0] + flow.kinetic(M, PP)[0]), Mn, Pn)
+            Mn, Pn = Mx, Px
         if np.any(Mn <= 0):
             if best is not None:
                 stop = "unstable"
@@ -253,4 +271,5 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     r, M, PP, fr, itb = best
     H = float(fr.potential[0] + flow.kinetic(M, PP)[0])
     return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, best_iteration=itb, H=H,
-                             history=hist, converged=stop == "tolerance", stop=stop)
+                             history=hist, converged=stop == "tolerance", stop=stop,
+                             rejected=rejected)

@@ -186,6 +186,10 @@ class PathSettings:
     # explicit with a [shear] table (measured: 3.4x fewer iterations on the main job,
     # 2.8x more and another fixed point on shear-2d)
     anderson_memory: int = 20  # iterates the Anderson stepper remembers
+    relax_stepper: str = "explicit"  # endpoint relaxation: "explicit" (the physical
+    # downhill flow), "anderson" (accelerated steps kept only where H = F_h + kinetic
+    # falls; 5x fewer steps on the main job, but a string that did not converge on
+    # another scene, see README "Steppers") or "auto": anderson, explicit with [shear]
     engine: str = "multi-image"  # "multi-image": all images of a rank in one LAMMPS run
     # (pair_style ... images K); "per-image": one run per image (the reference; same result)
 
@@ -564,6 +568,7 @@ def validate(s: Scene) -> Scene:
     _choice(pa.reparam, "path.reparam", ("linear", "cubic"))
     _choice(pa.stepper, "path.stepper", ("auto", "explicit", "anderson"))
     _int(pa.anderson_memory, "path.anderson_memory", minimum=1)
+    _choice(pa.relax_stepper, "path.relax_stepper", ("auto", "explicit", "anderson"))
     _choice(pa.engine, "path.engine", ("multi-image", "per-image"))
     _auto_or_num(pa.droplet_radius, "path.droplet_radius", positive=True)
     if pa.droplet_radius != "auto" and 2 * pa.droplet_radius >= min(s.box):

@@ -188,6 +188,18 @@ def kind_of(scene) -> str:
     return kind
 
 
+def relax_kind_of(scene) -> str:
+    """The stepper of a scene's endpoint relaxations: ``path.relax_stepper`` (default
+    "explicit"), where "auto" means "anderson" (with the descent safeguard of
+    :func:`pyworkflow.endpoints.relax`), or "explicit" for a scene with a [shear] table
+    (there H = F_h + sum m phi + kinetic is not a Lyapunov function of the forced flow:
+    the sheared vapor III dissipates at a steady rate)."""
+    kind = getattr(scene.path, "relax_stepper", "explicit")
+    if kind == "auto":
+        return "explicit" if scene.shear is not None else "anderson"
+    return kind
+
+
 def make_stepper(settings, weights=None, positive=None, kind=None):
     """The stepper of a [path] table (``stepper``, ``anderson_memory``); ``kind``
     overrides ``settings.stepper`` (the driver passes :func:`kind_of` of the scene)."""

@@ -134,13 +134,15 @@ def test_unstable_relaxation_step_is_reduced_automatically(tmp_path, capsys):
     iteration limits x 4), the string runs at that step too, and the path converges;
     the file records step_scale = 0.25,
     and a run interrupted after the relaxation resumes with the reduced step, bit for
-    bit the uninterrupted run."""
+    bit the uninterrupted run.  (The plain relaxation step, relax_stepper = "explicit":
+    the accelerated default does not break down at dt = 0.3 in the relaxation; its
+    string then does not converge, exit 2.)"""
     from pyworkflow import pathfile
     import numpy as np
 
     sc = tmp_path / "s.toml"
-    sc.write_text(TINY.format(sigma=0.6, dt=0.3, relax=400, extra="").replace("relax_dt = 0.1\n", "")
-                  .replace("max_iter = 200", "max_iter = 400"))
+    sc.write_text(TINY.format(sigma=0.6, dt=0.3, relax=400, extra='relax_stepper = "explicit"')
+                  .replace("relax_dt = 0.1\n", "").replace("max_iter = 200", "max_iter = 400"))
     full = tmp_path / "full.h5"
     rc = cli.main(["path", str(sc), "-o", str(full), "--quiet"])
     err = capsys.readouterr().err
@@ -178,13 +180,17 @@ def test_string_blowup_is_exit_3_and_keeps_the_relaxed_checkpoint(tmp_path, caps
     assert kept.phase in ("relaxed", "string")
 
 
-def test_dissolved_droplet_is_exit_1(tmp_path, capsys):
+@pytest.mark.parametrize("relax_stepper", ["explicit", "anderson"])
+def test_dissolved_droplet_is_exit_1(tmp_path, capsys, relax_stepper):
     """droplet_radius = 0.8 in the 12 x 12 box passes the classical-nucleation check
     (critical radius ~1.0 there, refused below 0.8 of it) but the droplet dissolves
     during the relaxation (densest cell 1.30, measured): exit 1 naming the key, instead
-    of a barrier of 1e-7 and the advice to resume."""
+    of a barrier of 1e-7 and the advice to resume.  Also with the accelerated
+    relaxation: its descent safeguard keeps Anderson mixing from holding the droplet
+    near the critical nucleus (without it the droplet is held, measured)."""
     sc = tmp_path / "s.toml"
-    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=1500, extra="droplet_radius = 0.8"))
+    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=1500,
+                              extra=f'droplet_radius = 0.8\nrelax_stepper = "{relax_stepper}"'))
     out = tmp_path / "p.h5"
     rc, last = run_cli(["path", sc, "-o", out, "--quiet"], capsys)
     assert rc == 1 and "'path.droplet_radius'" in last and "dissolved" in last, last
@@ -207,6 +213,7 @@ spacing = 0.5
 sigma = 0.6
 [path]
 images = 7
+relax_stepper = "explicit"
 """
 
 
@@ -214,7 +221,9 @@ def test_instability_of_the_discretization_is_not_blamed_on_the_step(tmp_path, c
     """Density ratio 100 at spacing w/2: the droplet's relaxation breaks down at the same
     pseudo-time t = 1.2 at every step (iterations 97, 379, 1512 at dt/4, /16, /64;
     measured), so after the retries the error says that it is the discretization, not
-    the step, and names the particle keys (exit 3, no file)."""
+    the step, and names the particle keys (exit 3, no file).  With the plain relaxation
+    step (the accelerated default gets past the relaxation at dt/4, and the string then
+    blows up at iteration 545 with exit 3 naming path.dt)."""
     sc = tmp_path / "r100.toml"
     sc.write_text(RATIO100)
     out = tmp_path / "p.h5"

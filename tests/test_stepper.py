@@ -120,3 +120,36 @@ def test_anderson_resume_is_bit_for_bit(tmp_path):
     np.testing.assert_array_equal(ra.mass, rb.mass)
     np.testing.assert_array_equal(ra.momentum, rb.momentum)
     assert ra.barrier == rb.barrier
+
+
+def test_accelerated_endpoint_relaxation_reaches_the_explicit_droplet():
+    """Endpoint B of the tiny scene relaxed with the plain step (the default) and with
+    relax_stepper = "auto" (Anderson with the descent safeguard): the same droplet — H within 1e-5 relative
+    (measured 1.3e-6), masses within 5e-3 of the largest (measured 8.5e-4; both stop
+    at 3e-4 of the initial rate, the scene's relax_tol), total mass to 1e-12 — in at
+    most a third of the iterations (measured 44 vs 333).  Every kept accelerated step
+    lowered H; a subcritical droplet still dissolves with it
+    (test_reliability_blowup.py::test_dissolved_droplet_is_exit_1[anderson])."""
+    from pyworkflow import endpoints
+    from pyworkflow.stepper import relax_kind_of
+
+    sc = tiny_scene(relax_stepper='"auto"')
+    assert relax_kind_of(sc) == "anderson"
+    assert relax_kind_of(tiny_scene()) == "explicit"  # the default
+    su = driver.setup(sc)
+    try:
+        _, epB = endpoints.for_scene(sc)
+        m0, P0 = epB.initial(sc, su.geometry)
+        pa = sc.path
+        dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
+        kw = dict(dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
+                  patience=endpoints.patience(sc, dt))
+        me, _, ie = endpoints.relax(su.flow, m0, P0, **kw)
+        ma, _, ia = endpoints.relax(su.flow, m0, P0, stepper=driver.make_relax_stepper(su.flow, sc), **kw)
+    finally:
+        su.close()
+    assert ie["stop"] == ia["stop"] == "tolerance"
+    assert 3 * ia["iterations"] <= ie["iterations"], (ia["iterations"], ie["iterations"])
+    assert abs(ia["H"] - ie["H"]) <= 1e-5 * abs(ie["H"])
+    assert np.abs(ma - me).max() <= 5e-3 * me.max()
+    assert abs(ma.sum() - m0.sum()) <= 1e-12 * m0.sum()
