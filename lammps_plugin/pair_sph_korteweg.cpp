@@ -323,12 +323,14 @@ void PairSPHKorteweg::compute_images()
   for (int k = 0; k < nact; k++) {
     if (k > 0) {
       // every image starts from a clean tally; the last image's stays
-      memset(&f[0][0], 0, sizeof(double) * 3 * nall);
       eng_vdwl = 0.0;
       if (vflag_global)
         for (int q = 0; q < 6; q++) virial[q] = 0.0;
-      if (eflag_atom) memset(eatom, 0, sizeof(double) * nall);
-      if (vflag_atom) memset(&vatom[0][0], 0, sizeof(double) * 6 * nall);
+      if (nall > 0) {
+        memset(&f[0][0], 0, sizeof(double) * 3 * nall);
+        if (eflag_atom && eatom) memset(eatom, 0, sizeof(double) * nall);
+        if (vflag_atom && vatom) memset(&vatom[0][0], 0, sizeof(double) * 6 * nall);
+      }
     }
     for (int i = 0; i < nlocal; i++) {
       mass[i] = mimg[i][k];

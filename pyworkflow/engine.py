@@ -274,10 +274,14 @@ class MultiImageEngine(FixedEngine):
             self._nactive[0] = 0.0
             return super().evaluate_images(M, P, want_mu)
         forced = self.forcing is not None
-        out = ImageForces(np.empty((Kall, self.n, d)), np.empty((Kall, self.n, d)),
-                          np.empty(Kall), np.empty((Kall, self.n)) if want_mu else None,
+        n = self.n
+        # atom-major storage (N, K, d), handed out as (K, N, d) views: one pass out of the
+        # LAMMPS columns here, contiguous columns again in Flow.rate_parts
+        fc_a, ff_a = np.empty((n, Kall, d)), np.empty((n, Kall, d))
+        out = ImageForces(fc_a.transpose(1, 0, 2), ff_a.transpose(1, 0, 2),
+                          np.empty(Kall), np.empty((n, Kall)).T if want_mu else None,
                           np.empty(Kall) if forced else None,
-                          np.empty((Kall, self.n, d)) if forced else None)
+                          np.empty((Kall, n, d)) if forced else None)
         for lo in range(0, Kall, K):
             hi = min(lo + K, Kall)
             c = hi - lo
@@ -289,8 +293,8 @@ class MultiImageEngine(FixedEngine):
             self.sys.lmp.command("run 1 pre no post no")
             self.lammps_time += time.perf_counter() - t
             self.calls += c
-            out.fc[lo:hi] = np.transpose(self._fcimg[:, :c, :d], (1, 0, 2))
-            out.ff[lo:hi] = np.transpose(self._ffimg[:, :c, :d], (1, 0, 2))
+            fc_a[:, lo:hi] = self._fcimg[:, :c, :d]
+            ff_a[:, lo:hi] = self._ffimg[:, :c, :d]
             out.free_energy[lo:hi] = [self._eimage[k] for k in range(c)]
             if want_mu:
                 out.mu[lo:hi] = self._muimg[:, :c].T
