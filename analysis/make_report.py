@@ -540,6 +540,21 @@ def three_d_section(md, plt):
                   + f"while Richardson over the two coarse levels ({h1:g}, {h2:g}; rc = 4σ) already gives "
                   f"{rich:.5f} ({pct((rich - Bc) / Bc)}) for {sum(r['wall_time'] for r in rows4[-2:]) / 60:.0f} "
                   f"minutes of Newton–Krylov on F_h.\n")
+    rt = load(OUT / "discrete_saddle" / f"{name}-tapered.json")
+    rowst = sorted((rt or {}).get("rows", []), key=lambda r: -r["spacing"])
+    if len(rowst) >= 2:  # the default kernel of 0.2
+        (h1, B1), (h2, B2) = [(r["spacing"], r["barrier"]) for r in rowst[-2:]]
+        p = math.log((B1 - Bc) / (B2 - Bc)) / math.log(h1 / h2)
+        c = (B2 - Bc) / Bc / h2**p
+        h_1 = (0.01 / c) ** (1 / p)
+        n_1 = math.prod(load(OUT / "continuum" / f"{name}.json")["box"]) / h_1**3
+        rich = R.extrapolate(h1, h2, B1, B2, 2.0)
+        md.append(f"\n**With the tapered kernel** (the default since version 0.2): {pct((B2 - Bc) / Bc)} at "
+                  f"spacing {h2:g}, order {p:.2f} between {h1:g} and {h2:g}, no floor; 1 % needs spacing ≈ "
+                  f"{h_1:.3f} (w/{1 / h_1:.1f}), about {n_1:,.0f} particles in this box (a string run ∝ h⁻⁵: "
+                  f"{(0.5 / h_1) ** 5:.0f} × the run at spacing 0.5); Richardson over {h1:g}, {h2:g} gives "
+                  f"{rich:.5f} ({pct((rich - Bc) / Bc)}) for "
+                  f"{sum(r['wall_time'] for r in rowst[-2:]) / 60:.0f} minutes of Newton–Krylov on F_h.\n")
     md.append("")
 
 
