@@ -509,15 +509,24 @@ def three_d_section(md, plt):
 
     fl = load(OUT / "cutoff_floor.json")
     floor = [r for r in (fl or {}).get("rows", []) if r["scene"] == name and r["cutoff_ratio"] == 3.0]
-    r4 = load(OUT / "discrete_saddle" / f"{name}-rc4.json")
-    rows4 = sorted((r4 or {}).get("rows", []), key=lambda r: -r["spacing"])
-    if len(rows4) >= 2:
-        (h1, B1), (h2, B2) = [(r["spacing"], r["barrier"]) for r in rows4[-2:]]
+
+    def one_percent(tag):
+        """From the two finest Newton levels of discrete_saddle/NAME{tag}.json: (rows,
+        h1, h2, B2, observed order p, spacing and particle count for 1 %, Richardson
+        limit), or None with fewer than two levels."""
+        rows_t = sorted((load(OUT / "discrete_saddle" / f"{name}{tag}.json") or {}).get("rows", []),
+                        key=lambda r: -r["spacing"])
+        if len(rows_t) < 2:
+            return None
+        (h1, B1), (h2, B2) = [(r["spacing"], r["barrier"]) for r in rows_t[-2:]]
         p = math.log((B1 - Bc) / (B2 - Bc)) / math.log(h1 / h2)
-        c = (B2 - Bc) / Bc / h2**p
-        h_1 = (0.01 / c) ** (1 / p)
+        h_1 = (0.01 / ((B2 - Bc) / Bc / h2**p)) ** (1 / p)
         n_1 = math.prod(load(OUT / "continuum" / f"{name}.json")["box"]) / h_1**3
-        rich = R.extrapolate(h1, h2, B1, B2, 2.0)
+        return rows_t, h1, h2, B2, p, h_1, n_1, R.extrapolate(h1, h2, B1, B2, 2.0)
+
+    est = one_percent("-rc4")
+    if est:
+        rows4, h1, h2, B2, p, h_1, n_1, rich = est
         string_s = None
         sh = rows.get(("resolution", 1.0)) or rows.get(("resolution-explicit", 1.0))
         st3 = load(OUT / "stability" / "3d.json")
@@ -540,15 +549,9 @@ def three_d_section(md, plt):
                   + f"while Richardson over the two coarse levels ({h1:g}, {h2:g}; rc = 4σ) already gives "
                   f"{rich:.5f} ({pct((rich - Bc) / Bc)}) for {sum(r['wall_time'] for r in rows4[-2:]) / 60:.0f} "
                   f"minutes of Newton–Krylov on F_h.\n")
-    rt = load(OUT / "discrete_saddle" / f"{name}-tapered.json")
-    rowst = sorted((rt or {}).get("rows", []), key=lambda r: -r["spacing"])
-    if len(rowst) >= 2:  # the default kernel of 0.2
-        (h1, B1), (h2, B2) = [(r["spacing"], r["barrier"]) for r in rowst[-2:]]
-        p = math.log((B1 - Bc) / (B2 - Bc)) / math.log(h1 / h2)
-        c = (B2 - Bc) / Bc / h2**p
-        h_1 = (0.01 / c) ** (1 / p)
-        n_1 = math.prod(load(OUT / "continuum" / f"{name}.json")["box"]) / h_1**3
-        rich = R.extrapolate(h1, h2, B1, B2, 2.0)
+    est = one_percent("-tapered")  # the default kernel of 0.2
+    if est:
+        rowst, h1, h2, B2, p, h_1, n_1, rich = est
         md.append(f"\n**With the tapered kernel** (the default since version 0.2): {pct((B2 - Bc) / Bc)} at "
                   f"spacing {h2:g}, order {p:.2f} between {h1:g} and {h2:g}, no floor; 1 % needs spacing ≈ "
                   f"{h_1:.3f} (w/{1 / h_1:.1f}), about {n_1:,.0f} particles in this box (a string run ∝ h⁻⁵: "

@@ -456,58 +456,14 @@ void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
   double *arho = acc.rho;
   double(*agrad)[3] = acc.grad;
 
-  if (reuse_pairs) {
-    // the same positions as the previous image: the pairs and W from pair_j, pair_w
-    for (int ii = iifrom; ii < iito; ii++) {
-      const int i = ilist[ii];
-      const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
-      const double mi = mass[i];
-      double ri = mi * w0, gx = 0.0, gy = 0.0, gz = 0.0;
-      for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
-        const int j = pair_j[k];
-        const double w = pair_w[k];
-        const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
-        const double rsq = dx * dx + dy * dy + dz * dz;
-        const double mj = mass[j];
-        double dw, g2;
-        kern.derivs(rsq, w, dw, g2);
-        ri += mj * w;
-        gx -= mj * dw * dx;
-        gy -= mj * dw * dy;
-        gz -= mj * dw * dz;
-        if (newton || j < nlocal) {
-          arho[j] += mi * w;
-          agrad[j][0] += mi * dw * dx;
-          agrad[j][1] += mi * dw * dy;
-          agrad[j][2] += mi * dw * dz;
-        }
-      }
-      arho[i] += ri;
-      agrad[i][0] += gx;
-      agrad[i][1] += gy;
-      agrad[i][2] += gz;
-    }
-    return;
-  }
-
   for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
     const double mi = mass[i];
     double ri = mi * w0, gx = 0.0, gy = 0.0, gz = 0.0;
-    const int *jlist = firstneigh[i];
-    const int jnum = numneigh[i];
-    bigint k = pair_first[ii];
 
-    for (int jj = 0; jj < jnum; jj++) {
-      const int j = jlist[jj] & NEIGHMASK;
-      const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
-      const double rsq = dx * dx + dy * dy + dz * dz;
-      if (rsq >= cutsq_global) continue;
-      const double w = kern.w(rsq);
-      pair_j[k] = j;
-      pair_w[k] = w;
-      k++;
+    // one pair (i, j) within the cutoff with kernel value w
+    auto add = [&](int j, double w, double dx, double dy, double dz, double rsq) {
       const double mj = mass[j];
       double dw, g2;    // grad W(r_i - r_j) = -dw * (x_i - x_j)
       kern.derivs(rsq, w, dw, g2);
@@ -521,8 +477,32 @@ void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
         agrad[j][1] += mi * dw * dy;
         agrad[j][2] += mi * dw * dz;
       }
+    };
+
+    if (reuse_pairs) {
+      // the same positions as the previous image: the pairs and W from pair_j, pair_w
+      for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
+        const int j = pair_j[k];
+        const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
+        add(j, pair_w[k], dx, dy, dz, dx * dx + dy * dy + dz * dz);
+      }
+    } else {
+      const int *jlist = firstneigh[i];
+      const int jnum = numneigh[i];
+      bigint k = pair_first[ii];
+      for (int jj = 0; jj < jnum; jj++) {
+        const int j = jlist[jj] & NEIGHMASK;
+        const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
+        const double rsq = dx * dx + dy * dy + dz * dz;
+        if (rsq >= cutsq_global) continue;
+        const double w = kern.w(rsq);
+        pair_j[k] = j;
+        pair_w[k] = w;
+        k++;
+        add(j, w, dx, dy, dz, rsq);
+      }
+      pair_last[ii] = k;
     }
-    pair_last[ii] = k;
     arho[i] += ri;
     agrad[i][0] += gx;
     agrad[i][1] += gy;
@@ -843,6 +823,15 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     if (iarg + n >= narg)
       error->all(FLERR, "Pair style sph/korteweg: keyword '{}' needs {} value(s)", kw, n);
   };
+  // a keyword with two values: 1 for 'yes', 0 for 'no'
+  auto either = [&](int iarg, const char *kw, const char *yes, const char *no) {
+    need(iarg, 1, kw);
+    const std::string v = arg[iarg + 1];
+    if (v == yes) return 1;
+    if (v == no) return 0;
+    error->all(FLERR, "Pair style sph/korteweg: unknown {} '{}' (use {} or {})", kw, v, yes, no);
+    return 0;
+  };
 
   int iarg = 0;
   while (iarg < narg) {
@@ -943,26 +932,10 @@ void PairSPHKorteweg::settings(int narg, char **arg)
                    arg[iarg + 3]);
       iarg += 4;
     } else if (kw == "kernel") {
-      need(iarg, 1, "kernel");
-      const std::string kind = arg[iarg + 1];
-      if (kind == "gaussian")
-        taper_flag = 0;
-      else if (kind == "tapered")
-        taper_flag = 1;
-      else
-        error->all(FLERR, "Pair style sph/korteweg: unknown kernel '{}' (use gaussian or tapered)",
-                   kind);
+      taper_flag = either(iarg, "kernel", "tapered", "gaussian");
       iarg += 2;
     } else if (kw == "noise") {
-      need(iarg, 1, "noise");
-      const std::string kind = arg[iarg + 1];
-      if (kind == "uniform")
-        noise_uniform = 1;
-      else if (kind == "gaussian")
-        noise_uniform = 0;
-      else
-        error->all(FLERR, "Pair style sph/korteweg: unknown noise '{}' (use uniform or gaussian)",
-                   kind);
+      noise_uniform = either(iarg, "noise", "uniform", "gaussian");
       iarg += 2;
     } else if (kw == "pb") {
       need(iarg, 1, "pb");

@@ -150,34 +150,46 @@ def relax_endpoints_at(su: Setup, quiet=False, scene: Scene | None = None):
     if su.engine.ctx.parallel:
         return _relax_endpoints_parallel(su, quiet, sc)
     pa = sc.path
-    dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
     out = {}
     ref = None
     epA, epB = endpoints.for_scene(sc)
     for name, ep in (("B", epB), ("A", epA)):
-        kind = ep.kind
         m0, P0 = ep.initial(sc, su.geometry)
-        bar = _bar(pa.relax_max_iter, f"relax {name} ({ep.description})", quiet)
-        last = [0]
-
-        def prog(it, r, bar=bar, last=last):
-            if bar is not None:
-                bar.update(it - last[0])
-                last[0] = it
-                bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
-
-        m, P, info = endpoints.relax(su.flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
-                                     patience=endpoints.patience(sc, dt), ref=ref, progress=prog,
-                                     stepper=make_relax_stepper(su.flow, sc))
-        if bar is not None:
-            bar.close()
+        m, P, info = _relax_one(su.flow, sc, name, ep, m0, P0, ref, quiet)
         if ref is None:
             ref = info["history"][0]
-        if info["stop"] != "tolerance":
-            _say(f"endpoint {name}: stopped at the {info['stop']} after {info['iterations']} iterations, "
-                 f"relative residual {info['residual']:.2e} (path.relax_tol = {pa.relax_tol})", quiet)
-        out[name] = dict(m=m, P=P, info=info, kind=kind)
+        _say_stop(name, info, pa, quiet)
+        out[name] = dict(m=m, P=P, info=info, kind=ep.kind)
     return out
+
+
+def _relax_one(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show=True):
+    """One endpoint relaxation with the scene's [path] settings and a progress display
+    (none if not ``show``): (m, P, info) of :func:`endpoints.relax`."""
+    pa = sc.path
+    dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
+    bar = _bar(pa.relax_max_iter, f"relax {name} ({ep.description})", quiet) if show else None
+    last = [0]
+
+    def prog(it, r):
+        if bar is not None:
+            bar.update(it - last[0])
+            last[0] = it
+            bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
+
+    try:
+        return endpoints.relax(flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
+                               patience=endpoints.patience(sc, dt), ref=ref, progress=prog,
+                               stepper=make_relax_stepper(flow, sc))
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _say_stop(name, info, pa, quiet):
+    if info["stop"] != "tolerance":
+        _say(f"endpoint {name}: stopped at the {info['stop']} after {info['iterations']} iterations, "
+             f"relative residual {info['residual']:.2e} (path.relax_tol = {pa.relax_tol})", quiet)
 
 
 def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
@@ -188,7 +200,6 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
     owners; an error on an owner is raised on every rank."""
     ctx = su.engine.ctx
     pa = sc.path
-    dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
     flow = Flow(su.geometry, su.engine.local, su.flow.lam)
     epA, epB = endpoints.for_scene(sc)
     owner = {"B": 0, "A": 1 % ctx.size}
@@ -202,20 +213,7 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
             if name == "A":
                 mB, PB = epB.initial(sc, su.geometry)
                 ref = endpoints.initial_rate(flow, mB, PB)
-            bar = _bar(pa.relax_max_iter, f"relax {name} ({ep.description})", quiet) if ctx.root else None
-            last = [0]
-
-            def prog(it, r, bar=bar, last=last):
-                if bar is not None:
-                    bar.update(it - last[0])
-                    last[0] = it
-                    bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
-
-            m, P, info = endpoints.relax(flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
-                                         patience=endpoints.patience(sc, dt), ref=ref, progress=prog,
-                                         stepper=make_relax_stepper(flow, sc))
-            if bar is not None:
-                bar.close()
+            m, P, info = _relax_one(flow, sc, name, ep, m0, P0, ref, quiet, show=ctx.root)
             mine[name] = ("ok", dict(m=m, P=P, info=info, kind=ep.kind))
         except Exception as e:  # noqa: BLE001 - re-raised on every rank below
             mine[name] = ("error", e)
@@ -225,10 +223,7 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
         if status == "error":
             raise val
         out[name] = val
-        info = val["info"]
-        if info["stop"] != "tolerance":
-            _say(f"endpoint {name}: stopped at the {info['stop']} after {info['iterations']} iterations, "
-                 f"relative residual {info['residual']:.2e} (path.relax_tol = {pa.relax_tol})", quiet)
+        _say_stop(name, val["info"], pa, quiet)
     return out
 
 
