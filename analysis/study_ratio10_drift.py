@@ -91,7 +91,7 @@ class BackgroundPressure:
             fc[k] += f
             if mu is not None:
                 mu[k] += dmu
-        return ImageForces(fc, fr.ff, fe, mu, fr.external, fr.fext)
+        return ImageForces(fc, fr.ff, fe, mu, fr.external, fr.fext, fr.phi)
 
     def evaluate(self, m, P):
         fr = self.evaluate_images(np.asarray(m)[None], np.asarray(P)[None], want_mu=True)

@@ -5,7 +5,10 @@
      F_h = sum_i m_i [ (f(rho_i) - P0)/rho_i + kappa |g_i|^2 / (2 rho_i) ],
      rho_i = sum_j m_j W(r_ij),  g_i = sum_j m_j grad W(r_i - r_j),
    with the truncated (or tapered) Gaussian W, r < rc, and P0 the optional
-   background pressure ("pb", default 0).
+   background pressure ("pb", default 0); with 'stabilize eps' (default 0) plus
+     (eps/2) sum_i D_i^2 / n_i,  D_i = m_i n_i - rho_i,  n_i = sum_j W(r_ij),
+   a penalty on the grid-scale mass modes that F_h leaves (nearly) free: it vanishes
+   for equal masses and is O(sigma^4) for smooth mass fields (see the doc).
    Dissipative part: SDPD-type pair friction
      F_i += -c_ij eta_ij [ v_ij + (d+2) e_ij (e_ij . v_ij) ],
      c_ij = m_i m_j (-W'(r)/r) / (rho_i rho_j),
@@ -71,6 +74,7 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
+  stab = 0.0;
   nimages = 1;
   wnorm = w0 = 0.0;
   warned_energy = warned_min = 0;
@@ -88,7 +92,9 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   acoef = nullptr;
   hvec = nullptr;
   eta_at = nullptr;
-  phi = nullptr;
+  mudir = nullptr;
+  numd = nullptr;
+  bcoef = nullptr;
   rho_out = nullptr;
   fcons = nullptr;
   ffric = nullptr;
@@ -101,7 +107,7 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   pair_w = nullptr;
   pair_first = pair_last = nullptr;
 
-  comm_forward = 5;
+  comm_forward = 6;
   comm_reverse = 7;
 }
 
@@ -116,7 +122,9 @@ PairSPHKorteweg::~PairSPHKorteweg()
   memory->destroy(acoef);
   memory->destroy(hvec);
   memory->destroy(eta_at);
-  memory->destroy(phi);
+  memory->destroy(mudir);
+  memory->destroy(numd);
+  memory->destroy(bcoef);
   memory->destroy(pair_j);
   memory->destroy(pair_w);
   memory->destroy(pair_first);
@@ -177,14 +185,18 @@ void PairSPHKorteweg::grow_peratom()
     memory->destroy(acoef);
     memory->destroy(hvec);
     memory->destroy(eta_at);
-    memory->destroy(phi);
+    memory->destroy(mudir);
+    memory->destroy(numd);
+    memory->destroy(bcoef);
     memory->create(mass, nmax, "pair:mass");
     memory->create(rho, nmax, "pair:rho");
     memory->create(grad, nmax, 3, "pair:grad");
     memory->create(acoef, nmax, "pair:acoef");
     memory->create(hvec, nmax, 3, "pair:hvec");
     memory->create(eta_at, nmax, "pair:eta");
-    memory->create(phi, nmax, "pair:phi");
+    memory->create(mudir, nmax, "pair:mudir");
+    memory->create(numd, nmax, "pair:numd");
+    memory->create(bcoef, nmax, "pair:bcoef");
     // atoms outside this style's list are never written: keep them defined
     memset(mass, 0, sizeof(double) * nmax);
     memset(rho, 0, sizeof(double) * nmax);
@@ -192,7 +204,9 @@ void PairSPHKorteweg::grow_peratom()
     memset(acoef, 0, sizeof(double) * nmax);
     memset(&hvec[0][0], 0, sizeof(double) * 3 * nmax);
     memset(eta_at, 0, sizeof(double) * nmax);
-    memset(phi, 0, sizeof(double) * nmax);
+    memset(mudir, 0, sizeof(double) * nmax);
+    memset(numd, 0, sizeof(double) * nmax);
+    memset(bcoef, 0, sizeof(double) * nmax);
   }
   make_storage();
   int flag, cols;
@@ -389,6 +403,7 @@ void PairSPHKorteweg::compute_serial_passes()
     comm_stage = COMM_DENS;
     comm->reverse_comm(this, 4);
   }
+  if (stab > 0.0 && !reuse_pairs) number_density();
 
   check_densities();
   double energy = 0.0;
@@ -396,7 +411,7 @@ void PairSPHKorteweg::compute_serial_passes()
   if (eflag_global) eng_vdwl += energy;
   energy_last = energy;
   comm_stage = COMM_COEF;
-  comm->forward_comm(this, 5);
+  comm->forward_comm(this, ncoef());
 
   // pass 2
   zero_outputs(nall);
@@ -431,7 +446,7 @@ void PairSPHKorteweg::zero_outputs(int nall)
     const int i = ilist[ii];
     fcons[i][0] = fcons[i][1] = fcons[i][2] = 0.0;
     ffric[i][0] = ffric[i][1] = ffric[i][2] = 0.0;
-    mu[i] = phi[i] / mass[i] + acoef[i] * w0;
+    mu[i] = mudir[i] + acoef[i] * w0;
   }
   for (int i = nlocal; i < nall; i++) {
     fcons[i][0] = fcons[i][1] = fcons[i][2] = 0.0;
@@ -510,6 +525,36 @@ void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
   }
 }
 
+/* ----------------------------------------------------------------------
+   number density n_i = sum_j W(r_ij) (self term included) of the list atoms, from
+   the pairs and kernel values pass 1 stored ('stabilize' only; it depends on the
+   positions alone, so the multi-image mode computes it for the first image only)
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::number_density()
+{
+  const int nlocal = atom->nlocal;
+  const int nall = nlocal + atom->nghost;
+  const int newton = force->newton_pair;
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  for (int i = 0; i < nall; i++) numd[i] = 0.0;
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
+    double ni = w0;
+    for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
+      const int j = pair_j[k];
+      ni += pair_w[k];
+      if (newton || j < nlocal) numd[j] += pair_w[k];
+    }
+    numd[i] += ni;
+  }
+  if (newton) {
+    comm_stage = COMM_NUMD;
+    comm->reverse_comm(this, 1);
+  }
+}
+
 /* ---------------------------------------------------------------------- */
 
 void PairSPHKorteweg::check_densities()
@@ -556,19 +601,31 @@ void PairSPHKorteweg::coefficients_range(int iifrom, int iito, double &energy)
     hvec[i][0] = hk * grad[i][0];
     hvec[i][1] = hk * grad[i][1];
     hvec[i][2] = hk * grad[i][2];
-    phi[i] = m * (f + 0.5 * kappa * g2) * ir;
+    mudir[i] = (f + 0.5 * kappa * g2) * ir;    // explicit part of dF_h/dm_i
+    double phi = m * mudir[i];
+    if (stab > 0.0) {
+      // (eps/2) D^2/n, D = m n - rho: dE/dm_i = eps D (explicit), dE/drho_i = -eps D/n
+      // (joins a_i), dE/dn_i = eps (D m/n - D^2/(2 n^2)) = b_i (pair force term)
+      const double n = numd[i];
+      const double D = m * n - r;
+      const double Dn = D / n;
+      acoef[i] -= stab * Dn;
+      bcoef[i] = stab * Dn * (m - 0.5 * Dn);
+      mudir[i] += stab * D;
+      phi += 0.5 * stab * D * Dn;
+    }
     if (fric) eta_at[i] = visc.eval(r);
     rho_out[i] = r;
     if (arho) arho[i] = r;
-    esum += phi[i];
-    if (eflag_atom) eatom[i] += phi[i];
+    esum += phi;
+    if (eflag_atom) eatom[i] += phi;
   }
   energy += esum;
 }
 
 /* ----------------------------------------------------------------------
    pass 2 for list entries [iifrom, iito): the variant with only the terms in use
-   (24 instantiations: noise implies friction; no friction or noise while minimizing)
+   (48 instantiations: noise implies friction; no friction or noise while minimizing)
 ------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::dispatch_force(int iifrom, int iito, Accum &acc)
@@ -578,13 +635,15 @@ void PairSPHKorteweg::dispatch_force(int iifrom, int iito, Accum &acc)
   const int minimizing = update->whichflag == 2;
   const int frmode = (!friction_flag || minimizing) ? 0 : (kT > 0.0 ? 2 : 1);
   const int split = split_flag;
-  const int key = ((evt * 2 + newton) * 3 + frmode) * 2 + split;
+  const int st = stab > 0.0 ? 1 : 0;
+  const int key = (((evt * 2 + newton) * 3 + frmode) * 2 + split) * 2 + st;
 
-#define SPHK_CASE(E, N, F, S)                                                                   \
-  case ((E * 2 + N) * 3 + F) * 2 + S:                                                          \
-    force_range<E, N, F, S>(iifrom, iito, acc);                                                \
+#define SPHK_CASE(E, N, F, S, T)                                                                \
+  case (((E * 2 + N) * 3 + F) * 2 + S) * 2 + T:                                                \
+    force_range<E, N, F, S, T>(iifrom, iito, acc);                                             \
     break;
-#define SPHK_CASE_S(E, N, F) SPHK_CASE(E, N, F, 0) SPHK_CASE(E, N, F, 1)
+#define SPHK_CASE_T(E, N, F, S) SPHK_CASE(E, N, F, S, 0) SPHK_CASE(E, N, F, S, 1)
+#define SPHK_CASE_S(E, N, F) SPHK_CASE_T(E, N, F, 0) SPHK_CASE_T(E, N, F, 1)
 #define SPHK_CASE_F(E, N) SPHK_CASE_S(E, N, 0) SPHK_CASE_S(E, N, 1) SPHK_CASE_S(E, N, 2)
   switch (key) {
     SPHK_CASE_F(0, 0)
@@ -596,6 +655,7 @@ void PairSPHKorteweg::dispatch_force(int iifrom, int iito, Accum &acc)
   }
 #undef SPHK_CASE_F
 #undef SPHK_CASE_S
+#undef SPHK_CASE_T
 #undef SPHK_CASE
 }
 
@@ -603,10 +663,10 @@ void PairSPHKorteweg::dispatch_force(int iifrom, int iito, Accum &acc)
    pair forces
    EVTALLY: pairwise virial tally (newton off, or per-atom virial requested)
    NEWTON: newton_pair; FRMODE: 0 none, 1 friction, 2 friction + noise;
-   SPLIT: keep the parts
+   SPLIT: keep the parts; STAB: the 'stabilize' pair term (b_i + b_j) g1 r
 ------------------------------------------------------------------------- */
 
-template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT>
+template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT, int STAB>
 void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 {
   double **x = atom->x;
@@ -640,6 +700,7 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
     const double mi = mass[i];
     const double ai = acoef[i];
+    const double ali = STAB ? bcoef[i] : 0.0;
     const double hix = hvec[i][0], hiy = hvec[i][1], hiz = hvec[i][2];
     const double rhoi = rho[i];
     const double etai = FRICTION ? eta_at[i] : 0.0;
@@ -667,7 +728,8 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
       const double uy = mj * hiy - mi * hvec[j][1];
       const double uz = mj * hiz - mi * hvec[j][2];
       const double rdu = dx * ux + dy * uy + dz * uz;
-      const double cr = cu * (ai * mj + acoef[j] * mi) - g2 * rdu;
+      double cr = cu * (ai * mj + acoef[j] * mi) - g2 * rdu;
+      if (STAB) cr += cu * (ali + bcoef[j]);
       const double fcx = cr * dx + cu * ux;
       const double fcy = cr * dy + cu * uy;
       const double fcz = cr * dz + cu * uz;
@@ -796,7 +858,7 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
    pair_style sph/korteweg sigma S kappa K fe doublewell A rv rl | fe vdw kT a b
                            [cutoff rc] [kernel tapered|gaussian] [eta ev el]
                            [etarho r1 r2] [temp kT seed N] [noise uniform|gaussian]
-                           [pb P0] [split yes|no]
+                           [pb P0] [stabilize eps] [images K] [split yes|no]
    each keyword at most once
 ------------------------------------------------------------------------- */
 
@@ -812,6 +874,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
+  stab = 0.0;
   nimages = 1;
   fe = FreeEnergy();
   visc = Viscosity();
@@ -940,6 +1003,13 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     } else if (kw == "pb") {
       need(iarg, 1, "pb");
       pb = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      iarg += 2;
+    } else if (kw == "stabilize") {
+      need(iarg, 1, "stabilize");
+      stab = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      if (!(stab >= 0.0))
+        error->all(FLERR, "Pair style sph/korteweg: stabilize = {} must be >= 0",
+                   arg[iarg + 1]);
       iarg += 2;
     } else if (kw == "images") {
       need(iarg, 1, "images");
@@ -1142,13 +1212,13 @@ void PairSPHKorteweg::read_restart(FILE *fp)
 void PairSPHKorteweg::write_restart_settings(FILE *fp)
 {
   // layout version, then the doubles and the ints in a fixed order
-  const int version = 1;
-  const double d[13] = {sigma,   kappa,    cut_global, fe.A,      fe.rv,     fe.rl,   fe.kT,
-                        fe.a,    fe.b,     kT,         visc.eta1, visc.eta2, pb};
+  const int version = 2;    // 2: + stabilize (d[13])
+  const double d[14] = {sigma, kappa, cut_global, fe.A,      fe.rv,     fe.rl, fe.kT,
+                        fe.a,  fe.b,  kT,         visc.eta1, visc.eta2, pb,    stab};
   const double dv[3] = {visc.r1, visc.r2, visc.etamin};
   const int n[6] = {fe.model, friction_flag, seed, split_flag, taper_flag, noise_uniform};
   fwrite(&version, sizeof(int), 1, fp);
-  fwrite(d, sizeof(double), 13, fp);
+  fwrite(d, sizeof(double), 14, fp);
   fwrite(dv, sizeof(double), 3, fp);
   fwrite(n, sizeof(int), 6, fp);
   fwrite(&offset_flag, sizeof(int), 1, fp);
@@ -1158,20 +1228,21 @@ void PairSPHKorteweg::write_restart_settings(FILE *fp)
 void PairSPHKorteweg::read_restart_settings(FILE *fp)
 {
   int version = 0;
-  double d[13], dv[3];
+  double d[14], dv[3];
   int n[6];
+  d[13] = 0.0;    // layout 1 (0.1, 0.2) has no 'stabilize'
   if (comm->me == 0) {
     utils::sfread(FLERR, &version, sizeof(int), 1, fp, nullptr, error);
-    if (version != 1)
+    if (version != 1 && version != 2)
       error->one(FLERR, "Pair sph/korteweg: restart settings of layout {} not understood",
                  version);
-    utils::sfread(FLERR, d, sizeof(double), 13, fp, nullptr, error);
+    utils::sfread(FLERR, d, sizeof(double), version == 1 ? 13 : 14, fp, nullptr, error);
     utils::sfread(FLERR, dv, sizeof(double), 3, fp, nullptr, error);
     utils::sfread(FLERR, n, sizeof(int), 6, fp, nullptr, error);
     utils::sfread(FLERR, &offset_flag, sizeof(int), 1, fp, nullptr, error);
     utils::sfread(FLERR, &tail_flag, sizeof(int), 1, fp, nullptr, error);
   }
-  MPI_Bcast(d, 13, MPI_DOUBLE, 0, world);
+  MPI_Bcast(d, 14, MPI_DOUBLE, 0, world);
   MPI_Bcast(dv, 3, MPI_DOUBLE, 0, world);
   MPI_Bcast(n, 6, MPI_INT, 0, world);
   MPI_Bcast(&offset_flag, 1, MPI_INT, 0, world);
@@ -1190,6 +1261,7 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
   visc.eta1 = d[10];
   visc.eta2 = d[11];
   pb = d[12];
+  stab = d[13];
   visc.r1 = dv[0];
   visc.r2 = dv[1];
   visc.etamin = dv[2];
@@ -1242,6 +1314,7 @@ int PairSPHKorteweg::pack_forward_comm(int n, int *list, double *buf, int /*pbc_
       buf[m++] = hvec[j][1];
       buf[m++] = hvec[j][2];
       buf[m++] = rho[j];
+      if (stab > 0.0) buf[m++] = bcoef[j];
     }
   }
   return m;
@@ -1268,6 +1341,7 @@ void PairSPHKorteweg::unpack_forward_comm(int n, int first, double *buf)
       hvec[i][1] = buf[m++];
       hvec[i][2] = buf[m++];
       rho[i] = buf[m++];
+      if (stab > 0.0) bcoef[i] = buf[m++];
       if (friction_flag) eta_at[i] = visc.eval(rho[i]);
       if (arho) arho[i] = rho[i];
     }
@@ -1285,6 +1359,8 @@ int PairSPHKorteweg::pack_reverse_comm(int n, int first, double *buf)
       buf[m++] = grad[i][1];
       buf[m++] = grad[i][2];
     }
+  } else if (comm_stage == COMM_NUMD) {
+    for (int i = first; i < last; i++) buf[m++] = numd[i];
   } else {
     for (int i = first; i < last; i++) {
       buf[m++] = fcons[i][0];
@@ -1310,6 +1386,8 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
       grad[j][1] += buf[m++];
       grad[j][2] += buf[m++];
     }
+  } else if (comm_stage == COMM_NUMD) {
+    for (int k = 0; k < n; k++) numd[list[k]] += buf[m++];
   } else {
     for (int k = 0; k < n; k++) {
       const int j = list[k];
@@ -1328,7 +1406,7 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
 
 double PairSPHKorteweg::memory_usage()
 {
-  return (double) nmax * 12 * sizeof(double) +
+  return (double) nmax * 14 * sizeof(double) +
       (double) maxpair * (sizeof(int) + sizeof(double)) +
       (double) maxfirst * 2 * sizeof(bigint) + Pair::memory_usage();
 }
@@ -1343,6 +1421,7 @@ void *PairSPHKorteweg::extract(const char *str, int &dim)
   if (strcmp(str, "cutoff") == 0) return (void *) &cut_global;
   if (strcmp(str, "wnorm") == 0) return (void *) &wnorm;
   if (strcmp(str, "pb") == 0) return (void *) &pb;
+  if (strcmp(str, "stabilize") == 0) return (void *) &stab;
   if (strcmp(str, "nactive") == 0) return (void *) &nactive;    // writable: images to evaluate
   if (strcmp(str, "eimage") == 0 && eimage) return (void *) eimage;    // K energies (F_h)
   return nullptr;

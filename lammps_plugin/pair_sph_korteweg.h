@@ -63,6 +63,7 @@ class PairSPHKorteweg : public Pair {
   int taper_flag;        // kernel tapered (C^2 at the cutoff) instead of the cut Gaussian
   int noise_uniform;     // pair noise from uniform numbers (default) or Box-Muller ('noise gaussian')
   double pb;             // background pressure P0 added to p (f -> f - P0)
+  double stab;           // 'stabilize eps': grid-scale mass penalty (eps/2) sum D_i^2/n_i
   int nimages;           // 'images K': K images (mass, velocity columns) per force call
 
   // multi-image mode (images K > 1, at fixed positions): per-atom columns
@@ -87,10 +88,12 @@ class PairSPHKorteweg : public Pair {
   double *mass;       // m_i (rmass, or the per-type mass)
   double *rho;        // density rho_i
   double **grad;      // density gradient g_i
-  double *acoef;      // a_i = m_i (p + P0 - kappa |g|^2/2) / rho_i^2
+  double *acoef;      // a_i = m_i (p + P0 - kappa |g|^2/2) / rho_i^2  (- eps D_i/n_i)
   double **hvec;      // h_i = kappa m_i g_i / rho_i
   double *eta_at;     // eta(rho_i)
-  double *phi;        // m_i [(f - P0)/rho + kappa |g|^2/(2 rho)]  (energy of atom i)
+  double *mudir;      // explicit part of dF_h/dm_i: (f - P0 + kappa |g|^2/2)/rho (+ eps D_i)
+  double *numd;       // 'stabilize': number density n_i = sum_j W(r_ij)
+  double *bcoef;      // 'stabilize': b_i = eps (D_i m_i/n_i - D_i^2/(2 n_i^2))
 
   // output per-atom arrays readable by name (d_sphk_rho, d2_sphk_fc, d2_sphk_ff,
   // d_sphk_mu): custom properties of internal fix property/atom instances, so that
@@ -111,7 +114,8 @@ class PairSPHKorteweg : public Pair {
   bigint *pair_first, *pair_last;
 
   int comm_stage;    // which quantities pack/unpack move
-  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL };
+  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL, COMM_NUMD };
+  int ncoef() const { return stab > 0.0 ? 6 : 5; }    // values per atom of COMM_COEF
 
   void allocate();
   void make_storage();
@@ -120,6 +124,7 @@ class PairSPHKorteweg : public Pair {
   void prepare_pairs();
   void zero_outputs(int n);
   void check_densities();
+  void number_density();
   void coefficients_range(int iifrom, int iito, double &energy);
   void density_range(int iifrom, int iito, Accum &acc);
   void compute_serial_passes();
@@ -127,7 +132,7 @@ class PairSPHKorteweg : public Pair {
   void dispatch_force(int iifrom, int iito, Accum &acc);
   void energy_warnings();
 
-  template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT>
+  template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT, int STAB>
   void force_range(int iifrom, int iito, Accum &acc);
 };
 

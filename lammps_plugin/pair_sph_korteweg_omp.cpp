@@ -183,6 +183,7 @@ void PairSPHKortewegOMP::compute(int eflag, int vflag)
     comm_stage = COMM_DENS;
     comm->reverse_comm(this, 4);
   }
+  if (stab > 0.0) number_density();
   check_densities();
 
   // ---- per-atom coefficients (each thread its own atoms; energies summed in order)
@@ -206,7 +207,7 @@ void PairSPHKortewegOMP::compute(int eflag, int vflag)
   delete[] ethr;
   if (eflag_global) eng_vdwl += energy;
   comm_stage = COMM_COEF;
-  comm->forward_comm(this, 5);
+  comm->forward_comm(this, ncoef());
 
   // ---- pass 2: forces
   zero_outputs(nall);

@@ -21,7 +21,7 @@ from .remap import Geometry
 from .errors import BlewUp, Interrupted, UserError
 from .interrupt import SignalGuard
 from .scene import Scene, advice, check_path
-from .stepper import kind_of, make_stepper
+from .stepper import kind_of, make_stepper, relax_kind_of
 from .string import PathString, StringStep, linear_string
 
 
@@ -57,7 +57,7 @@ def setup(scene: Scene) -> Setup:
     g = Geometry.from_scene(scene)
     x = g.positions
     eng = make_engine(scene, x)
-    return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene)), x)
+    return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene), scene.path.force), x)
 
 
 def _root() -> bool:
@@ -165,7 +165,15 @@ def relax_endpoints_at(su: Setup, quiet=False, scene: Scene | None = None):
 
 def _relax_one(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show=True):
     """One endpoint relaxation with the scene's [path] settings and a progress display
-    (none if not ``show``): (m, P, info) of :func:`endpoints.relax`."""
+    (none if not ``show``): (m, P, info) of :func:`endpoints.relax` (or
+    :func:`endpoints.minimize`); info["stabilize"]: the penalty eps the engine has after
+    it (raised from "auto" when the minimization ran away)."""
+    m, P, info = _relax_one_raw(flow, sc, name, ep, m0, P0, ref, quiet, show)
+    info["stabilize"] = flow.engine.stabilize
+    return m, P, info
+
+
+def _relax_one_raw(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show):
     pa = sc.path
     dt = pa.dt if pa.relax_dt == "auto" else pa.relax_dt
     bar = _bar(pa.relax_max_iter, f"relax {name} ({ep.description})", quiet) if show else None
@@ -178,12 +186,37 @@ def _relax_one(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show=True):
             bar.set_postfix_str(f"|b|/|b0| {r:.2e}")
 
     try:
+        if relax_kind_of(sc) == "minimize" and not np.any(P0):
+            auto = sc.particles.stabilize == "auto"
+            for attempt in range(STABILIZE_RAISES + 1 if auto else 1):
+                m, P, info = endpoints.minimize(flow, m0, tol=pa.relax_tol, ref=ref, progress=prog,
+                                                max_iter=pa.relax_max_iter)
+                if info["converged"]:
+                    return m, P, info
+                eps = flow.engine.stabilize
+                if attempt < STABILIZE_RAISES and auto:
+                    # F_h + the penalty has no minimum near the droplet: the penalty is too
+                    # weak for this interface (measured: 3x the uniform-state criterion
+                    # holds the shipped scenes, density ratio 100 needs 8x)
+                    if show:
+                        _warn(f"endpoint {name}: the minimization of F_h ran away along grid-scale "
+                              f"mass modes with particles.stabilize = \"auto\" = {eps:.4g}; "
+                              f"retrying with {2 * eps:.4g}")
+                    flow.engine.set_stabilize(2 * eps)
+            if show:  # no minimum near m0: the flow relaxes it instead
+                _say(f"endpoint {name}: the minimization of F_h stopped at relative residual "
+                     f"{info['residual']:.2e} after {info['iterations']} evaluations "
+                     f"(particles.stabilize = {flow.engine.stabilize:.4g}); relaxing with the "
+                     f"flow instead (raise particles.stabilize to get the minimum)", quiet)
         return endpoints.relax(flow, m0, P0, dt=dt, tol=pa.relax_tol, max_iter=pa.relax_max_iter,
                                patience=endpoints.patience(sc, dt), ref=ref, progress=prog,
                                stepper=make_relax_stepper(flow, sc))
     finally:
         if bar is not None:
             bar.close()
+
+
+STABILIZE_RAISES = 3  # "auto" penalty: doubled up to 3 times (x 8) when B's minimization runs away
 
 
 def _say_stop(name, info, pa, quiet):
@@ -200,7 +233,7 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
     owners; an error on an owner is raised on every rank."""
     ctx = su.engine.ctx
     pa = sc.path
-    flow = Flow(su.geometry, su.engine.local, su.flow.lam)
+    flow = Flow(su.geometry, su.engine.local, su.flow.lam, su.scene.path.force)
     epA, epB = endpoints.for_scene(sc)
     owner = {"B": 0, "A": 1 % ctx.size}
     mine = {}
@@ -224,6 +257,7 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
             raise val
         out[name] = val
         _say_stop(name, val["info"], pa, quiet)
+    su.engine.set_stabilize(out["B"]["info"]["stabilize"])  # as B's owner raised it
     return out
 
 
@@ -236,10 +270,8 @@ def _bar(total, desc, quiet):
 def make_relax_stepper(flow: Flow, sc: Scene):
     """A fresh stepper for one endpoint relaxation (:func:`stepper.relax_kind_of`), in
     the metric of one image (masses must stay positive); None for the plain step."""
-    from .stepper import relax_kind_of
-
     kind = relax_kind_of(sc)
-    if kind == "explicit":
+    if kind in ("explicit", "minimize"):  # minimize: the flow is its fallback
         return None
     n, d = flow.g.n, flow.g.dim
     w = np.concatenate([flow.w, flow.lam * np.repeat(flow.w, d)])
@@ -261,8 +293,13 @@ def _pack(M, P):
 
 
 def _unpack(v, st: PathString):
+    """Interior images from the stepper's vector, each image's total mass kept exactly
+    what the plain step gave it (the Anderson combination conserves it only up to the
+    round-off of its coefficients, ~1e-10 relative when they are large: measured)."""
     K2, n = st.M.shape[0] - 2, st.M.shape[1]
+    totals = st.M[1:-1].sum(axis=1)
     st.M[1:-1] = v[: K2 * n].reshape(K2, n)
+    st.M[1:-1] *= (totals / st.M[1:-1].sum(axis=1))[:, None]
     st.P[1:-1] = v[K2 * n:].reshape(st.P[1:-1].shape)
 
 
@@ -282,6 +319,8 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
         history={k: list(v) for k, v in hist.items()},
         stepper=None if stepper is None else stepper.state(),
         step_scale=step_scale,
+        climb_image=-1 if st.climb_prev is None else int(st.climb_prev),
+        stabilize=su.engine.stabilize,
     )
 
 
@@ -435,6 +474,9 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         ref = old.residual_ref if np.isfinite(old.residual_ref) else None
         it0 = old.iteration
         climbing = old.climbing
+        climb_prev = None if old.climb_image < 0 else old.climb_image
+        if np.isfinite(old.stabilize):
+            su.engine.set_stabilize(old.stabilize)  # as the endpoint minimization left it
         f = old.step_scale  # the step the run was started with (automatic reduction)
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
         good = old
@@ -450,6 +492,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         ref = None
         it0 = 0
         climbing = False
+        climb_prev = None
         good = None
     guard.defer = True
     sc = scaled_scene(sc, f)  # path.dt as the endpoint relaxation found it stable
@@ -461,6 +504,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
     st = PathString(su.flow, M, P, pa, FA, FB, PhiA, PhiB)
     st.iteration = it0
     st.climbing = climbing
+    st.climb_prev = climb_prev
     if good is None:  # checkpoint of the relaxed endpoints and the initial string
         good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan,
                       step_scale=f)

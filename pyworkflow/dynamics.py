@@ -133,7 +133,8 @@ class DynamicsRun:
         g = geometry(sc)
         self.positions0 = g.positions.copy()
         self.masses = initial_masses(sc, g)
-        pair = pair_settings(sc, friction=True, noise=self.noise, split=False)
+        pair = pair_settings(sc, friction=True, noise=self.noise, split=False,
+                             stabilize=False)  # masses of moving particles are fixed
         self.pair_command = pair.command()
         self.system = ParticleSystem(sc.box, self.positions0, self.masses, pair,
                                      timestep=sc.dynamics.dt, skin=sc.particles.skin,

@@ -273,3 +273,55 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     return M[0], PP[0], dict(residual=r / scale, abs_residual=r, iterations=it, best_iteration=itb, H=H,
                              history=hist, converged=stop == "tolerance", stop=stop,
                              rejected=rejected)
+
+
+def minimize(flow: Flow, m, tol=1e-6, max_iter=2000, ref=None, progress=None):
+    """The endpoint at rest as a minimum of F_h over the masses at fixed total mass
+    (L-BFGS-B in z > 0 with m = z total / sum(z), gradient from mu = dF_h/dm), then checked as a stationary point of the flow.
+
+    Only meaningful with ``path.force = "chemical"``: there the flow's states at rest
+    are stationary exactly where mu is uniform, so the minimum of F_h is the relaxed
+    endpoint, reached in ~10^2 evaluations instead of ~10^4 flow steps.  F_h must have
+    a minimum over the masses for this (the grid-scale mass modes of the plain F_h
+    make it unbounded below: DESIGN.md §3 (v)); ``particles.stabilize`` provides it.
+
+    Returns (m, P = 0, info) as :func:`relax` (info["stop"] = "tolerance" when the
+    flow's residual |b| at the result is <= tol x scale, scale = max(|b| at the start,
+    ``ref``), else "minimize": the caller relaxes further with the flow).
+    """
+    from scipy.optimize import minimize as sp_minimize
+
+    n, d = m.shape[0], flow.g.dim
+    P0 = np.zeros((1, n, d))
+    total = float(np.sum(m))
+    floor = 1e-12 * total / n
+    hist = []
+    calls = [0]
+
+    def full(z):  # masses of total mass `total` from positive z
+        return z * (total / z.sum())
+
+    def fun(z):
+        mm = full(z)
+        fr = flow.forces(mm[None], P0)
+        mu = fr.mu[0]
+        calls[0] += 1
+        if progress is not None:
+            progress(calls[0], float(np.ptp(mu)))
+        # dF/dz_i = (total / sum z) (mu_i - sum_j mu_j m_j / total)
+        return float(fr.potential[0]), (total / z.sum()) * (mu - mu @ mm / total)
+
+    r0 = initial_rate(flow, m, P0[0])
+    scale = max(r0, ref or 0.0) or 1.0
+    res = sp_minimize(fun, m.copy(), jac=True, method="L-BFGS-B",
+                      bounds=[(floor, None)] * n,
+                      options=dict(maxiter=max_iter, maxfun=2 * max_iter, gtol=0.0,
+                                   ftol=1e-15, maxcor=20))
+    mm = full(res.x)
+    r = initial_rate(flow, mm, P0[0])
+    hist = [r0, r]
+    H = float(flow.forces(mm[None], P0).potential[0])
+    stop = "tolerance" if r <= tol * scale else "minimize"
+    return mm, P0[0].copy(), dict(residual=r / scale, abs_residual=r, iterations=calls[0],
+                                  best_iteration=calls[0], H=H, history=hist,
+                                  converged=stop == "tolerance", stop=stop, rejected=0)

@@ -44,6 +44,7 @@ only needs to provide the same method.
 
 from __future__ import annotations
 
+import ctypes
 import time
 from dataclasses import dataclass
 
@@ -57,8 +58,9 @@ SHEAR_FIX = "sphk_shear"
 @dataclass
 class ImageForces:
     """Forces of K images: fc (F^C [+ F^ext]), ff (-R v) (K, N, d); free_energy F_h (K,);
-    mu (K, N) or None; external sum m phi (K,) and fext (K, N, d), or None without
-    forcing.  Energies in energy units, forces energy/length."""
+    mu (K, N) or None (with forcing it includes phi); external sum m phi (K,), fext
+    (K, N, d) and phi (N,), or None without forcing.  Energies in energy units, forces
+    energy/length."""
 
     fc: np.ndarray
     ff: np.ndarray
@@ -66,6 +68,7 @@ class ImageForces:
     mu: np.ndarray
     external: np.ndarray | None = None
     fext: np.ndarray | None = None
+    phi: np.ndarray | None = None  # forcing potential per unit mass phi(r_k) (N,), in mu
 
     @property
     def potential(self) -> np.ndarray:
@@ -79,11 +82,26 @@ def shear_fix_command(shear, fix_id: str = SHEAR_FIX) -> str:
             f"eps1 {float(shear.eps1)!r} eps2 {float(shear.eps2)!r}")
 
 
-def pair_settings(scene, friction=True, noise=False, split=True, extra=""):
+def stabilize_eps(scene) -> float:
+    """eps of the pair style's ``stabilize`` for a scene: ``particles.stabilize``, or for
+    "auto" :func:`pyworkflow.stabilize.auto_penalty` (0 for equal masses changes nothing;
+    the path method's mass fields need it)."""
+    v = scene.particles.stabilize
+    if v == "auto":
+        from .stabilize import auto_penalty
+
+        return auto_penalty(scene)
+    return float(v)
+
+
+def pair_settings(scene, friction=True, noise=False, split=True, extra="", stabilize=True):
     """PairSettings of a scene (the [fluid] and [particles] tables); ``fe`` and, for
     models other than the double well, ``etarho`` (the densities of eta_v, eta_l: the
     binodal) come from the free-energy registry (:mod:`pyworkflow.models`); ``pb`` is
-    the fluid's background pressure (:attr:`pyworkflow.scene.Fluid.background_pressure`)."""
+    the fluid's background pressure (:attr:`pyworkflow.scene.Fluid.background_pressure`);
+    ``stabilize`` (the path method's fixed-position mass fields) the grid-scale mass
+    penalty of :func:`stabilize_eps` (moving-particle dynamics has fixed masses and
+    passes False)."""
     fl, pa = scene.fluid, scene.particles
     model = fl.free_energy
     return PairSettings(
@@ -98,6 +116,7 @@ def pair_settings(scene, friction=True, noise=False, split=True, extra=""):
         seed=scene.dynamics.seed,
         split=split,
         kernel=pa.kernel,
+        stabilize=stabilize_eps(scene) if stabilize else 0.0,
         extra=extra,
     )
 
@@ -205,6 +224,7 @@ class FixedEngine:
                 out.external[k] = e
                 out.fext[k] = ext[:, 1 : 1 + d]
                 np.add(fc[:, :d], out.fext[k], out=out.fc[k])
+                out.phi = ext[:, 0].copy()
                 if want_mu:
                     np.add(mu, ext[:, 0], out=out.mu[k])
             else:
@@ -212,6 +232,28 @@ class FixedEngine:
                 if want_mu:
                     out.mu[k] = mu
         return out
+
+    @property
+    def stabilize(self) -> float:
+        """eps of the pair style's grid-scale mass penalty (``stabilize``) now."""
+        return float(self._stab_ptr()[0])
+
+    def set_stabilize(self, eps: float):
+        """Change the penalty eps of the running pair style (through its extract
+        pointer; the next evaluation uses it)."""
+        if not eps >= 0:
+            raise ValueError(f"stabilize eps = {eps!r} must be >= 0")
+        self._stab_ptr()[0] = float(eps)
+
+    def _stab_ptr(self):
+        lmp = self.sys.lmp
+        f = lmp.lib.lammps_extract_pair
+        f.restype = ctypes.POINTER(ctypes.c_double)
+        f.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        p = f(lmp.lmp, b"stabilize")
+        if not p:
+            raise RuntimeError("pair sph/korteweg does not expose 'stabilize'")
+        return p
 
     def close(self):
         self.sys.close()
@@ -302,6 +344,7 @@ class MultiImageEngine(FixedEngine):
                 out.fext[lo:hi] = Mc[:, :, None] * self._acc[None]
                 out.fc[lo:hi] += out.fext[lo:hi]
                 out.external[lo:hi] = Mc @ self._phi
+                out.phi = self._phi
                 if want_mu:
                     out.mu[lo:hi] += self._phi[None]
         return out
@@ -314,7 +357,8 @@ def _gather(ctx, obj, n):
         return None
     if isinstance(obj, ImageForces):
         return ImageForces(*(_gather(ctx, getattr(obj, f), n) for f in
-                             ("fc", "ff", "free_energy", "mu", "external", "fext")))
+                             ("fc", "ff", "free_energy", "mu", "external", "fext")),
+                           phi=obj.phi)  # positions only: the same on every rank
     if isinstance(obj, tuple):
         return tuple(_gather(ctx, o, n) for o in obj)
     return ctx.allgather(obj, n)
@@ -357,6 +401,13 @@ class DistributedEngine:
 
     def evaluate(self, m, P):
         return self.local.evaluate(m, P)
+
+    @property
+    def stabilize(self) -> float:
+        return self.local.stabilize
+
+    def set_stabilize(self, eps: float):
+        self.local.set_stabilize(eps)
 
     def close(self):
         self.local.close()

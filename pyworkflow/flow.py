@@ -22,11 +22,12 @@ from .remap import Geometry
 
 
 class Flow:
-    def __init__(self, geometry: Geometry, engine, momentum_weight: float):
+    def __init__(self, geometry: Geometry, engine, momentum_weight: float, force: str = "particle"):
         self.g = geometry
         self.engine = engine
         self.lam = float(momentum_weight)
         self.w = 1.0 / geometry.volume  # (N,)
+        self.chemical = force == "chemical"
 
     # -- energies ------------------------------------------------------------
     @staticmethod
@@ -35,7 +36,20 @@ class Flow:
         return 0.5 * np.einsum("kn,kn->k", np.einsum("knd,knd->kn", P, P), 1.0 / M)
 
     def forces(self, M, P) -> ImageForces:
-        return self.engine.evaluate_images(M, P)
+        return self.engine.evaluate_images(M, P, want_mu=self.chemical)
+
+    def chemical_force(self, M, fr: ImageForces):
+        """F^mu_k = m_k sum_j Q_jk mu_j (+ F^ext_k) (K, N, d), mu = dF_h/dm: the adjoint
+        of the mass rate -sum_j Q_jk m_k v_k, so that its power is -dF_h/dt exactly.  The
+        forcing of a [shear] scene is added as the particle force itself (it is not the
+        gradient of a potential: fix shear/forcing switches between two layers)."""
+        mu = fr.mu if fr.phi is None else fr.mu - fr.phi[None]  # (K, N)
+        out = np.empty(fr.fc.shape)
+        for a, Qa in enumerate(self.g.Q):
+            out[..., a] = M * (Qa.T @ mu.T).T
+        if fr.fext is not None:
+            out += fr.fext
+        return out
 
     def rate_parts(self, M, P, fr: ImageForces):
         """The parts of the remapped rates that are odd and even in the sign s of the
@@ -60,8 +74,9 @@ class Flow:
             g._Qcat = sp.hstack(g.Q).tocsr()
         QU = g._Qcat @ U.reshape(d * N, (1 + d) * K)
         RHS = np.empty((N, 2 * d * K))
+        fc = self.chemical_force(M, fr) if self.chemical else fr.fc
         for a in range(d):
-            RHS[:, a * K:(a + 1) * K] = fr.fc[..., a].T
+            RHS[:, a * K:(a + 1) * K] = fc[..., a].T
             RHS[:, (d + a) * K:(d + a + 1) * K] = fr.ff[..., a].T
         BR = g.B @ RHS
         dm_odd = np.ascontiguousarray(-QU[:, :K].T)
@@ -79,7 +94,7 @@ class Flow:
         return self.engine.map_images(self._evaluate_block, M, P)
 
     def _evaluate_block(self, M, P):
-        fr = self.engine.local.evaluate_images(M, P)
+        fr = self.engine.local.evaluate_images(M, P, want_mu=self.chemical)
         if len(M) == 0:
             z = np.zeros((0,) + M.shape[1:])
             return fr, z, np.zeros((0,) + P.shape[1:]), np.zeros((0,) + P.shape[1:])

@@ -34,7 +34,10 @@ class PairSettings:
     ``eta`` is ``(eta_v, eta_l)`` or None (no friction); ``kT`` > 0 adds noise.
     ``pb`` is the background pressure P0 (keyword ``pb``: f -> f - P0, so p -> p + P0
     with the continuum dynamics unchanged; for moving-particle dynamics of the double
-    well); 0 (the default) writes no keyword.
+    well); 0 (the default) writes no keyword.  ``stabilize`` is the grid-scale mass
+    penalty eps (keyword ``stabilize``: F_h + (eps/2) sum_i D_i^2/n_i, D_i = m_i n_i -
+    rho_i, n_i = sum_j W_ij; zero for equal masses; the path method's fixed-position
+    mass fields need it, see :mod:`pyworkflow.stabilize`); 0 writes no keyword.
     """
 
     sigma: float
@@ -48,6 +51,7 @@ class PairSettings:
     split: bool = False
     kernel: str = "tapered"  # or "gaussian" (cut at rc; does not conserve energy in NVE)
     pb: float = 0.0
+    stabilize: float = 0.0
     extra: str = ""
 
     def command(self) -> str:
@@ -65,6 +69,8 @@ class PairSettings:
         parts.append(f"kernel {self.kernel}")  # always explicit in the log
         if self.pb:
             parts.append(f"pb {float(self.pb)!r}")
+        if self.stabilize:
+            parts.append(f"stabilize {float(self.stabilize)!r}")
         if self.split:
             parts.append("split yes")
         if self.extra:

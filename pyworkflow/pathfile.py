@@ -27,6 +27,7 @@ A checkpoint is the same file with ``converged = False``; ``--resume`` reads it 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from dataclasses import dataclass, field
 
@@ -63,6 +64,11 @@ class PathState:
     # (pyworkflow.stepper.Anderson.state), so that --resume continues bit for bit
     step_scale: float = 1.0  # attribute "step_scale": the factor the driver applied to
     # path.dt and path.relax_dt (1, or 1/4^k after k unstable endpoint relaxations)
+    climb_image: int = -1  # attribute "climb_image": k*, the transition-state image of
+    # the last iteration's update (-1: none yet); it keeps its place against a rival
+    # within 1e-3 of the barrier (pyworkflow.string), so --resume needs it
+    stabilize: float = float("nan")  # attribute "stabilize": eps of the pair style's
+    # grid-scale mass penalty the run used (raised from "auto" if B's minimization ran away)
     phase: str = ""  # attribute "phase": "relaxed" (endpoints relaxed, string not iterated
     # yet), "string" (a checkpoint of the iteration), "final" (the result); see read_checked
 
@@ -80,6 +86,23 @@ def write(path, st: PathState):
         raise
 
 
+@functools.lru_cache(maxsize=8)
+def pair_style_of(scene_text: str, stabilize: float = float("nan")) -> str:
+    """The ``pair_style`` line the path's engine ran with (attribute ``pair_style``:
+    F_h of any image is that style's energy at the file's masses and positions);
+    ``stabilize``: the penalty eps actually used, if known."""
+    import dataclasses
+    import math
+
+    from .engine import pair_settings
+    from .scene import parse
+
+    pair = pair_settings(parse(scene_text))
+    if math.isfinite(stabilize):
+        pair = dataclasses.replace(pair, stabilize=stabilize)
+    return pair.command()
+
+
 def _write_file(tmp, st: PathState):
     with h5py.File(tmp, "w") as f:
         f.attrs["barrier"] = st.barrier
@@ -92,10 +115,14 @@ def _write_file(tmp, st: PathState):
         f.attrs["method"] = st.method
         f.attrs["climbing"] = bool(st.climbing)
         f.attrs["step_scale"] = float(st.step_scale)
+        f.attrs["climb_image"] = int(st.climb_image)
         f.attrs["version"] = __version__
         if st.phase:
             f.attrs["phase"] = st.phase
         provenance.stamp(f.attrs, st.scene)
+        f.attrs["stabilize"] = float(st.stabilize)
+        if st.scene:
+            f.attrs["pair_style"] = pair_style_of(st.scene, float(st.stabilize))
         g = f.create_group("images")
         if st.external is None:
             st.external = np.zeros(len(st.mass))
@@ -140,6 +167,8 @@ def read(path) -> PathState:
             method=str(a.get("method", "")),
             climbing=bool(a.get("climbing", False)),
             step_scale=float(a.get("step_scale", 1.0)),
+            climb_image=int(a.get("climb_image", -1)),
+            stabilize=float(a.get("stabilize", np.nan)),
             scene=str(a["scene"]),
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
             stepper=({**{k: f["stepper"][k][...] for k in f["stepper"]}, **dict(f["stepper"].attrs)}

@@ -149,6 +149,9 @@ class Particles:
     kernel: str = "tapered"  # "tapered" (C^2 at rc: conserves energy) or "gaussian" (cut at rc)
     quadrature: int = 2  # quadrature points per spacing and axis for the Voronoi cells
     skin: float = 0.3
+    stabilize: float | str = "auto"  # grid-scale mass penalty eps of the pair style
+    # ("auto": pyworkflow.stabilize.auto_penalty, twice the smallest eps that keeps every
+    # grid-scale mass mode stable; 0: the plain F_h of DESIGN.md §2)
 
     @property
     def rc(self) -> float:
@@ -173,6 +176,9 @@ class PathSettings:
     reparam: str = "linear"  # "linear" or "cubic" arc-length interpolation
     droplet_radius: float | str = "auto"  # initial droplet radius of endpoint B
     relax_dt: float | str = "auto"  # step of the endpoint relaxation (default: dt)
+    force: str = "chemical"  # conservative force of the flow: "particle" (F^C = -dF_h/dr of
+    # the pair style, DESIGN.md §3) or "chemical" (F^mu = m Q^T mu, the adjoint of the
+    # mass rate: stationary at rest exactly where mu = dF_h/dm is uniform)
     relax_tol: float = 1e-6  # endpoint residual |b| relative to the initial one
     relax_max_iter: int = 20000
     relax_patience: int | str = "auto"  # plateau window: stop when the smallest |b| of a
@@ -186,10 +192,11 @@ class PathSettings:
     # explicit with a [shear] table (measured: 3.4x fewer iterations on the main job,
     # 2.8x more and another fixed point on shear-2d)
     anderson_memory: int = 20  # iterates the Anderson stepper remembers
-    relax_stepper: str = "explicit"  # endpoint relaxation: "explicit" (the physical
+    relax_stepper: str = "auto"  # endpoint relaxation: "explicit" (the physical
     # downhill flow), "anderson" (accelerated steps kept only where H = F_h + kinetic
-    # falls; 5x fewer steps on the main job, but a string that did not converge on
-    # another scene, see README "Steppers") or "auto": anderson, explicit with [shear]
+    # falls), "minimize" (an endpoint at rest as the minimum of F_h over the masses,
+    # L-BFGS: needs force = "chemical"; the flow takes over if it fails) or "auto":
+    # minimize with force = "chemical" and no [shear], else explicit
     engine: str = "multi-image"  # "multi-image": all images of a rank in one LAMMPS run
     # (pair_style ... images K); "per-image": one run per image (the reference; same result)
 
@@ -549,6 +556,7 @@ def validate(s: Scene) -> Scene:
                              f"double precision handles here")
     _choice(p.lattice, "particles.lattice", ("square", "hex"))
     _choice(p.kernel, "particles.kernel", ("gaussian", "tapered"))
+    _auto_or_num(p.stabilize, "particles.stabilize", nonneg=True)
     _int(p.quadrature, "particles.quadrature", minimum=1, maximum=64)
     _num(p.skin, "particles.skin", positive=True)
     for i, L in enumerate(s.box):
@@ -558,6 +566,7 @@ def validate(s: Scene) -> Scene:
     _int(pa.images, "path.images", minimum=3)
     _choice(pa.method, "path.method", ("projected", "simplified"))
     _choice(pa.tangent, "path.tangent", ("upwind", "centered"))
+    _choice(pa.force, "path.force", ("particle", "chemical"))
     _num(pa.dt, "path.dt", positive=True)
     _int(pa.max_iter, "path.max_iter", minimum=1)
     _num(pa.tol, "path.tol", positive=True, below=1)
@@ -568,7 +577,11 @@ def validate(s: Scene) -> Scene:
     _choice(pa.reparam, "path.reparam", ("linear", "cubic"))
     _choice(pa.stepper, "path.stepper", ("auto", "explicit", "anderson"))
     _int(pa.anderson_memory, "path.anderson_memory", minimum=1)
-    _choice(pa.relax_stepper, "path.relax_stepper", ("auto", "explicit", "anderson"))
+    _choice(pa.relax_stepper, "path.relax_stepper", ("auto", "explicit", "anderson", "minimize"))
+    if pa.relax_stepper == "minimize" and pa.force != "chemical":
+        raise SceneError("'path.relax_stepper' = \"minimize\" needs 'path.force' = \"chemical\" "
+                         "(only there are the flow's states at rest the critical points of F_h), "
+                         f"got 'path.force' = {_r(pa.force)}")
     _choice(pa.engine, "path.engine", ("multi-image", "per-image"))
     _auto_or_num(pa.droplet_radius, "path.droplet_radius", positive=True)
     if pa.droplet_radius != "auto" and 2 * pa.droplet_radius >= min(s.box):

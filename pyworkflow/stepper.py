@@ -19,7 +19,8 @@ the next iterate:
   extrapolated.  Safeguards: the history restarts when the map changes (the climbing
   image switches on, the transition-state image moves), when the residual grows by
   ``restart_factor`` over the best one of the current history, and when a mixed state
-  has a non-positive mass (then X_{k+1} = G(X_k)).  The combination coefficients sum
+  has a non-positive mass (then X_{k+1} = G(X_k)); after 20 restarts within 50
+  iterations it gives up and takes plain steps from then on.  The combination coefficients sum
   to 1, so every image's total mass is conserved exactly as by the plain step.
 
 The fixed point is that of G whatever the stepper, so the converged path is the same.
@@ -67,7 +68,8 @@ class Anderson:
 
     name = "anderson"
 
-    def __init__(self, weights=None, memory=8, restart_factor=10.0, positive=None, rcond=1e-12):
+    def __init__(self, weights=None, memory=8, restart_factor=10.0, positive=None, rcond=1e-12,
+                 giveup=(20, 50)):
         self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float))
         self.m = int(memory)
         self.restart_factor = float(restart_factor)
@@ -75,6 +77,10 @@ class Anderson:
         self.rcond = rcond
         self.restarts = 0
         self.rejected = 0
+        self.giveup = giveup  # (restarts, calls): that many restarts within that many calls
+        self.calls = 0
+        self.restart_calls = []  # the calls at which the history restarted (last giveup[0])
+        self.plain = False  # gave up: plain steps from then on
         self.reset()
 
     def reset(self):
@@ -107,7 +113,9 @@ class Anderson:
                 "last_f": self._last[0] if has else np.zeros(0),
                 "last_g": self._last[1] if has else np.zeros(0),
                 "key": np.asarray(key, dtype=np.int64), "best": float(self._best),
-                "restarts": int(self.restarts), "rejected": int(self.rejected)}
+                "restarts": int(self.restarts), "rejected": int(self.rejected),
+                "calls": int(self.calls), "plain": int(self.plain),
+                "restart_calls": np.asarray(self.restart_calls, dtype=np.int64)}
 
     def restore(self, state):
         if state is None:
@@ -126,6 +134,9 @@ class Anderson:
         self._best = float(state["best"])
         self.restarts = int(state.get("restarts", 0))
         self.rejected = int(state.get("rejected", 0))
+        self.calls = int(state.get("calls", 0))
+        self.plain = bool(int(state.get("plain", 0)))
+        self.restart_calls = [int(c) for c in np.asarray(state.get("restart_calls", []), dtype=np.int64).ravel()]
 
     def _push(self, df, dg):
         if self._dF is None:
@@ -141,6 +152,9 @@ class Anderson:
         self._A[: len(col), i] = col
 
     def next(self, x, gx, key=None):
+        self.calls += 1
+        if self.plain:
+            return gx
         x = np.asarray(x, dtype=float)
         gx = np.asarray(gx, dtype=float)
         fw = self._w(gx - x)
@@ -148,6 +162,15 @@ class Anderson:
         if key != self._key or not np.isfinite(fn) or fn > self.restart_factor * self._best:
             if self._last is not None:
                 self.restarts += 1
+                n, window = self.giveup
+                self.restart_calls = (self.restart_calls + [self.calls])[-n:]
+                if len(self.restart_calls) == n and self.calls - self.restart_calls[0] < window:
+                    # the map keeps changing under the history (the transition-state
+                    # image hopping between two images, measured): no extrapolation
+                    # survives, and alternating plain and secant steps need not converge
+                    self.plain = True
+                    self.reset()
+                    return gx
             self.reset()
             self._key = key
         self._best = min(self._best, fn)
@@ -190,13 +213,15 @@ def kind_of(scene) -> str:
 
 def relax_kind_of(scene) -> str:
     """The stepper of a scene's endpoint relaxations: ``path.relax_stepper`` (default
-    "explicit"), where "auto" means "anderson" (with the descent safeguard of
-    :func:`pyworkflow.endpoints.relax`), or "explicit" for a scene with a [shear] table
-    (there H = F_h + sum m phi + kinetic is not a Lyapunov function of the forced flow:
-    the sheared vapor III dissipates at a steady rate)."""
-    kind = getattr(scene.path, "relax_stepper", "explicit")
+    "auto"), where "auto" means "minimize" (:func:`pyworkflow.endpoints.minimize`: the
+    endpoint at rest as the minimum of F_h, valid with ``path.force = "chemical"``) or
+    "explicit" for the particle force or a scene with a [shear] table (its endpoints
+    are sheared states, not minima of anything).  "anderson" uses the descent safeguard
+    of :func:`pyworkflow.endpoints.relax`."""
+    kind = getattr(scene.path, "relax_stepper", "auto")
     if kind == "auto":
-        return "explicit" if scene.shear is not None else "anderson"
+        chemical = getattr(scene.path, "force", "particle") == "chemical"
+        return "minimize" if chemical and scene.shear is None else "explicit"
     return kind
 
 

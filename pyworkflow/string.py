@@ -5,7 +5,10 @@ Each iteration:
 
 1. LAMMPS forces of every interior image (F^C, -R v, F_h) at fixed positions;
 2. the highest-H image k*; images before it follow the adjoint flow (sign -1), the
-   others the downhill flow (sign +1) (seed step 3; :mod:`pyworkflow.flow`);
+   others the downhill flow (sign +1) (seed step 3; :mod:`pyworkflow.flow`); k* keeps
+   its place unless another image rises more than 1e-3 of the barrier above it (two
+   images straddling the saddle otherwise trade k*, and with it the sign of their
+   flow, every iteration: measured, a residual stuck at 0.1-0.4);
 3. the unit tangent tau_k (``tangent = "upwind"``: towards the neighbour of higher H,
    Henkelman-Jonsson weighting at extrema; or ``"centered"``) and the update: the full
    b (``method = "simplified"``, the default: the reparametrization removes the
@@ -28,10 +31,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .flow import Flow
+
+SADDLE_HYSTERESIS = 1e-3  # relative to the barrier: see steps 2 and 4 above
 
 
 @dataclass
@@ -63,6 +69,7 @@ class PathString:
         self.iteration = 0
         self.last: StringStep | None = None
         self.climbing = False  # switched on by the driver (see PathSettings.climb_*)
+        self.climb_prev = None  # k* of the previous iteration (step 2)
 
     # -- geometry of the string ------------------------------------------------
     def arclength(self):
@@ -143,11 +150,16 @@ class PathString:
         fr, *parts = fl.evaluate(self.M[inner], self.P[inner])
         H, F, Phi = self.energies(fr)
         ks = int(np.argmax(H[inner])) + 1
+        climbing = bool(self.s.climb and self.climbing)
+        kp = self.climb_prev
+        if kp is not None and kp != ks and \
+                H[ks] - H[kp] <= SADDLE_HYSTERESIS * (H[ks] - min(H[0], H[-1])):
+            ks = kp  # a rival within 1e-3 of the barrier does not take over
+        self.climb_prev = ks
         sign = np.where(np.arange(1, self.K - 1) < ks, -1.0, 1.0)
         bm, bP = fl.combine(*parts, sign)
         tm, tP = self.tangents(H)
         proj = fl.inner(bm, bP, tm, tP)
-        climbing = bool(self.s.climb and self.climbing)
         nm = bm - proj[:, None] * tm
         nP = bP - proj[:, None, None] * tP
         if self.s.method == "projected":

@@ -54,7 +54,7 @@ def test_filter_removes_grid_scale_modes_and_keeps_smooth_fields_and_mass():
         GridScaleFilter(x, box, h, cut=0.0)
 
 
-def _relax(flow, m, dt, steps, filt):
+def _relax(flow, m, dt, steps, filt, scale=None):
     M, P = m[None].copy(), np.zeros((1, len(m), flow.g.dim))
     b = []
     for _ in range(steps + 1):
@@ -66,14 +66,18 @@ def _relax(flow, m, dt, steps, filt):
             break
         M, P = M2, P + dt * bP
     g = filt.grid_part(M[0])
-    return np.array(b) / b[0], float(np.sqrt(np.mean(g * g)))
+    return np.array(b) / (scale or b[0]), float(np.sqrt(np.mean(g * g)))
 
 
 def test_ratio10_droplet_is_stationary_with_the_filter():
     from pyworkflow import driver, endpoints
     from pyworkflow import scene as S
 
-    sc = S.load(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml"))
+    # the flow of 0.2 where the drift was measured: the particle force F^C and the plain
+    # F_h (no grid-scale mass penalty); the defaults of 0.3 do not drift (test below)
+    text = open(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml")).read()
+    text = text.replace("[particles]\n", "[particles]\nstabilize = 0\n")
+    sc = S.parse(text.replace("[path]\n", '[path]\nforce = "particle"\n'))
     su = driver.setup(sc)
     try:
         g = su.geometry
@@ -89,3 +93,34 @@ def test_ratio10_droplet_is_stationary_with_the_filter():
     assert abs(a_f / a0 - 1) < 0.01
     assert a_u > 10 * a0  # without the filter the grid-scale masses grow
     assert b_u[-1] > 1.3 * b_u.min()  # and its residual has turned up (tapered: 1.57x)
+
+
+def test_ratio10_droplet_is_stationary_with_the_defaults():
+    """Issue 9: the ratio-10 droplet with the default method (chemical-potential force,
+    grid-scale mass penalty "auto") and no hand-tuned key is a true stationary point:
+    its endpoint B, the minimum of F_h over the masses, has a flow residual <= 1e-6 of
+    the initial rate (the default path.relax_tol), and 2,000 explicit flow steps from it
+    (t = 100) keep the residual below 1e-5 of the initial rate and the grid-scale
+    masses within 1 % (without the penalty and with the particle force of 0.2 they
+    grow 10x in the same time: the test above).  Tolerances: the minimization stops at
+    1e-6; an unstable mode would grow by e^(0.04 t) ~ 50x over t = 100."""
+    from pyworkflow import driver, endpoints
+    from pyworkflow import scene as S
+
+    sc = S.load(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml"))
+    assert sc.path.dt == 0.05 and sc.path.relax_dt == "auto" and sc.path.tol == 1e-3  # defaults
+    su = driver.setup(sc)
+    try:
+        g = su.geometry
+        filt = GridScaleFilter(g.positions, sc.box, sc.particles.spacing)
+        out = driver.relax_endpoints_at(su, quiet=True)
+        B = out["B"]
+        assert B["info"]["stop"] == "tolerance" and B["info"]["residual"] <= 1e-6
+        m0, _ = endpoints.KINDS["droplet"].initial(sc, g)
+        r0 = endpoints.initial_rate(su.flow, m0, np.zeros((len(m0), 2)))
+        a0 = float(np.sqrt(np.mean(filt.grid_part(B["m"]) ** 2)))
+        b, a = _relax(su.flow, B["m"], 0.05, 2000, filt, scale=r0)
+    finally:
+        su.close()
+    assert b.max() <= 1e-5, b.max()
+    assert abs(a / a0 - 1) < 0.01, (a, a0)

@@ -50,7 +50,15 @@ def test_kinetic_energy_is_sum_P2_over_2m():
         assert K[k] == pytest.approx(ref, rel=1e-14)
 
 
-def test_rate_parts_are_eq15_of_the_particle_rates(su):
+@pytest.fixture(scope="module")
+def su_particle():
+    """The tiny scene with the particle force F^C of DESIGN.md §3 (path.force)."""
+    s = driver.setup(tiny_scene(force='"particle"'))
+    yield s
+    s.close()
+
+
+def test_rate_parts_are_eq15_of_the_particle_rates(su_particle):
     """The flow's rates are eq. (15) applied to the particle dynamics, with the particle
     forces taken from a fresh LAMMPS system (not the engine) and v = P/m computed here:
     odd part = field_rate of (r_dot, P_dot) = (v, F^C), even part = field_rate of
@@ -61,7 +69,9 @@ def test_rate_parts_are_eq15_of_the_particle_rates(su):
 
     from pyworkflow.engine import pair_settings
 
+    su = su_particle
     fl, g = su.flow, su.geometry
+    assert not fl.chemical
     m, P = droplet_with_inflow(su, 2.2, 0.1)
     v = P / m[:, None]
     with ParticleSystem(su.scene.box, g.positions, m, pair_settings(su.scene), velocities=v) as s:
@@ -75,6 +85,39 @@ def test_rate_parts_are_eq15_of_the_particle_rates(su):
         assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
     assert np.abs(g.field_rate(m, P, P, fc)[0] - ref_m).max() > 1e-2 * np.abs(ref_m).max()
     assert np.abs(ff - ref_E).max() > 1e-2 * np.abs(ref_E).max()
+
+
+def test_chemical_force_is_the_adjoint_of_the_mass_rate(su, su_particle):
+    """path.force = "chemical" (the default): F^mu_k = m_k sum_j Q_jk mu_j with mu =
+    dF_h/dm of a fresh LAMMPS system, and the exact identity that defines it: its power
+    sum_k F^mu_k . v_k equals -sum_j mu_j dm_j/dt of the flow's own mass rate (1e-12 of
+    either side); Q instead of Q^T (or a sign error) breaks it by O(1).  The momentum
+    rate is eq. (15) with F^mu in place of F^C, the mass rate is unchanged."""
+    from pyworkflow.engine import pair_settings
+    from pyworkflow.lmpsession import ParticleSystem
+
+    fl, g = su.flow, su.geometry
+    assert fl.chemical
+    m, P = droplet_with_inflow(su, 2.2, 0.1)
+    v = P / m[:, None]
+    with ParticleSystem(su.scene.box, g.positions, m, pair_settings(su.scene, split=True)) as s:
+        s.evaluate()
+        _, _, mu = s.split_forces()
+    Fmu = np.stack([m * (Qa.T @ mu) for Qa in g.Q], axis=1)
+    fr = fl.forces(m[None], P[None])
+    dm_odd, dP_odd, _ = fl.rate_parts(m[None], P[None], fr)
+    power = np.sum(Fmu * v)
+    dF = np.sum(mu * dm_odd[0])
+    assert abs(power + dF) <= 1e-12 * abs(dF) and abs(dF) > 0
+    wrong = np.stack([m * (Qa @ mu) for Qa in g.Q], axis=1)
+    assert abs(np.sum(wrong * v) + dF) > 0.1 * abs(dF)
+    ref_m, ref_P = g.field_rate(m, P, v, Fmu)
+    assert np.abs(dm_odd[0] - ref_m).max() <= 1e-12 * np.abs(ref_m).max()
+    assert np.abs(dP_odd[0] - ref_P).max() <= 1e-12 * np.abs(ref_P).max()
+    # the particle flow has the same mass rate and another momentum rate
+    dmp, dPp, _ = su_particle.flow.rate_parts(m[None], P[None], su_particle.flow.forces(m[None], P[None]))
+    assert np.abs(dmp - dm_odd).max() <= 1e-13 * np.abs(dm_odd).max()
+    assert np.abs(dPp - dP_odd).max() > 1e-3 * np.abs(dP_odd).max()
 
 
 def test_adjoint_flow_is_the_downhill_flow_with_reversed_momenta(su):

@@ -92,16 +92,22 @@ def test_barrier_and_saddle_are_those_of_the_energies_in_the_file(written):
 def test_energies_recomputed_from_masses_and_momenta(written):
     """From the file's masses and momenta alone: images/kinetic = sum |P|^2/(2m) (1e-13),
     images/free_energy = F_h of a fresh LAMMPS system per image with the scene's pair
-    parameters written out (1e-12), images/energy = F_h + kinetic (1e-13 of the
+    parameters written out and the penalty eps of the file's pair_style attribute
+    (1e-12), images/energy = F_h + kinetic (1e-13 of the
     energy), every image has the total mass rho_mean * |box| (1e-12) and positive
     masses; endpoint A (the uniform vapor, stationary on the lattice) is exactly at
     rest."""
-    _, d, _ = written
+    attrs, d, _ = written
     M, P, x = d["images/mass"], d["images/momentum"], d["particles/positions"]
+    # the grid-scale mass penalty eps the run used, from the file's pair_style line
+    words = str(attrs["pair_style"]).split()
+    eps = float(words[words.index("stabilize") + 1])
+    assert eps > 0
     for k in range(len(M)):
         K = 0.5 * np.sum(np.sum(P[k] ** 2, axis=1) / M[k])
         assert d["images/kinetic"][k] == pytest.approx(K, rel=1e-13, abs=1e-300)
-        with ParticleSystem(BOX, x, M[k], PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, cutoff=RC)) as s:
+        pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, cutoff=RC, stabilize=eps)
+        with ParticleSystem(BOX, x, M[k], pair) as s:
             s.evaluate()
             F = s.energy()
         assert d["images/free_energy"][k] == pytest.approx(F, rel=1e-12)

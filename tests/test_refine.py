@@ -9,6 +9,7 @@ import dataclasses
 import glob
 import json
 import os
+import re
 
 import pytest
 
@@ -55,6 +56,8 @@ def test_scene_writer_round_trips(path):
 
 def test_level_scene_keeps_ratios_and_scales_steps():
     s = S.load(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml"))
+    text = re.sub(r"(?m)^relax_dt = .*$", "relax_dt = 0.05", re.sub(r"(?m)^dt = .*$", "dt = 0.025", R.to_toml(s)))
+    s = S.parse(text)  # numeric steps, to see them scaled
     lv = R.level_scene(s, 1.25)
     p, q = s.particles, lv.particles
     assert q.spacing == pytest.approx(p.spacing / 1.25) and q.sigma / q.spacing == pytest.approx(p.sigma / p.spacing)

@@ -118,7 +118,8 @@ def test_endpoint_relaxation_blowup_is_exit_3(tmp_path, capsys):
     1/64: 4.7 is still 47 x the stable 0.1) -> three warnings, then exit 3 naming
     path.relax_dt, and no path file pretends to be a result."""
     sc = tmp_path / "s.toml"
-    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=400, extra="").replace("relax_dt = 0.1", "relax_dt = 300.0"))
+    sc.write_text(TINY.format(sigma=0.6, dt=0.1, relax=400, extra='relax_stepper = "explicit"')
+                  .replace("relax_dt = 0.1", "relax_dt = 300.0"))
     out = tmp_path / "p.h5"
     rc = cli.main(["path", str(sc), "-o", str(out), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
@@ -213,22 +214,50 @@ spacing = 0.5
 sigma = 0.6
 [path]
 images = 7
-relax_stepper = "explicit"
 """
 
 
 def test_instability_of_the_discretization_is_not_blamed_on_the_step(tmp_path, capsys):
-    """Density ratio 100 at spacing w/2: the droplet's relaxation breaks down at the same
+    """Density ratio 100 at spacing w/2 with the particle force: the droplet's relaxation breaks down at the same
     pseudo-time t = 1.2 at every step (iterations 97, 379, 1512 at dt/4, /16, /64;
     measured), so after the retries the error says that it is the discretization, not
     the step, and names the particle keys (exit 3, no file).  With the plain relaxation
     step (the accelerated default gets past the relaxation at dt/4, and the string then
     blows up at iteration 545 with exit 3 naming path.dt)."""
     sc = tmp_path / "r100.toml"
-    sc.write_text(RATIO100)
+    # the flow of 0.2 (particle force F^C, explicit relaxation of B): the defaults
+    # minimize B instead (next test)
+    sc.write_text(RATIO100 + 'force = "particle"\nrelax_stepper = "explicit"\n')
     out = tmp_path / "p.h5"
     rc = cli.main(["path", str(sc), "-o", str(out), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 3, err[-1]
     assert "not of the time step" in err[-1] and "particles.spacing" in err[-1], err[-1]
     assert not out.exists()
+
+
+def test_ratio100_droplet_is_a_minimum_once_the_penalty_is_raised(capsys):
+    """Density ratio 100 with the defaults: with the "auto" penalty (3x the uniform-state
+    criterion, 0.369) the minimization of F_h runs away along grid-scale mass modes;
+    the driver warns, doubles eps (0.738) and then finds the droplet minimum: flow
+    residual <= 1e-6 of the initial rate (path.relax_tol), cell densities between the
+    binodal values (1 and 100) within 5 %, and the engine keeps the raised eps for the
+    string (info["stabilize"]).  (The whole path: 3,000 iterations to residual 1.2e-3,
+    barrier 7,301 against the continuum 7,338, -0.5 %; README.)"""
+    from pyworkflow import driver, stabilize
+
+    sc = S.parse(RATIO100)
+    su = driver.setup(sc)
+    try:
+        auto = stabilize.auto_penalty(sc)
+        assert su.engine.stabilize == pytest.approx(auto, rel=1e-12)
+        out = driver.relax_endpoints_at(su, quiet=True)
+        B = out["B"]
+        assert B["info"]["stop"] == "tolerance" and B["info"]["residual"] <= 1e-6
+        assert B["info"]["stabilize"] == pytest.approx(2 * auto, rel=1e-12) == su.engine.stabilize
+        rho = B["m"] / su.geometry.volume
+        assert 0.95 < rho.min() and rho.max() < 1.05 * 100.0 and rho.max() > 50.0
+    finally:
+        su.close()
+    err = capsys.readouterr().err
+    assert "ran away" in err and "retrying with" in err

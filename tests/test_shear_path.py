@@ -212,7 +212,9 @@ def test_c0_shear_scene_gives_the_no_shear_path(tmp_path):
     by 10 lattice spacings (exact on the lattice and the quadrature grid), so the two
     differ only by summation order."""
     text = open(SHEAR_SCENE).read().replace("c = 0.05", "c = 0.0")
-    text = text.replace("[path]\n", '[path]\nstepper = "explicit"\n')  # as a shear scene
+    # as a shear scene: the explicit string step and endpoint relaxation (a scene
+    # without [shear] would take its endpoints at rest as minima of F_h instead)
+    text = text.replace("[path]\n", '[path]\nstepper = "explicit"\nrelax_stepper = "explicit"\n')
     sc0 = S.parse(text)
     plain = S.parse(text.split("[shear]")[0])
     a = driver.run_path(sc0, str(tmp_path / "c0.h5"), quiet=True, max_iter=150)

@@ -124,7 +124,7 @@ def test_anderson_resume_is_bit_for_bit(tmp_path):
 
 def test_accelerated_endpoint_relaxation_reaches_the_explicit_droplet():
     """Endpoint B of the tiny scene relaxed with the plain step (the default) and with
-    relax_stepper = "auto" (Anderson with the descent safeguard): the same droplet — H within 1e-5 relative
+    relax_stepper = "anderson" (with the descent safeguard): the same droplet — H within 1e-5 relative
     (measured 1.3e-6), masses within 5e-3 of the largest (measured 8.5e-4; both stop
     at 3e-4 of the initial rate, the scene's relax_tol), total mass to 1e-12 — in at
     most a third of the iterations (measured 44 vs 333).  Every kept accelerated step
@@ -133,9 +133,10 @@ def test_accelerated_endpoint_relaxation_reaches_the_explicit_droplet():
     from pyworkflow import endpoints
     from pyworkflow.stepper import relax_kind_of
 
-    sc = tiny_scene(relax_stepper='"auto"')
+    sc = tiny_scene(relax_stepper='"anderson"')
     assert relax_kind_of(sc) == "anderson"
-    assert relax_kind_of(tiny_scene()) == "explicit"  # the default
+    assert relax_kind_of(tiny_scene()) == "minimize"  # the default (chemical force)
+    assert relax_kind_of(tiny_scene(force='"particle"')) == "explicit"
     su = driver.setup(sc)
     try:
         _, epB = endpoints.for_scene(sc)

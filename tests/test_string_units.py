@@ -282,7 +282,8 @@ def tiny_setup():
                          ids=["-".join(map(str, o)) for o in OPTIONS])
 def test_every_option_converges_on_the_tiny_scene(tiny_setup, tmp_path, method, tangent, reparam, climb):
     """Each option set runs to convergence (relative residual < tol = 1e-3 within
-    max_iter = 1500; measured 117-222 iterations).  H rises to its maximum at an
+    max_iter = 2500; measured 35-113 iterations with the upwind tangent, 634 and 1,651
+    with the centered one, whose slow tail DESIGN.md §3 (i) describes).  H rises to its maximum at an
     interior image and falls; the masses stay positive and every image keeps the total
     mass (1e-12).  With climbing, the transition-state image has H within 2e-3 of the
     barrier of the independent Newton-Krylov saddle started from it (measured
@@ -293,7 +294,7 @@ def test_every_option_converges_on_the_tiny_scene(tiny_setup, tmp_path, method, 
     the droplet centre) is inward (measured 100 %), a sign error in the choice of the
     flow on either side reverses it.  The file records the method."""
     sc = tiny_scene(method=f'"{method}"', tangent=f'"{tangent}"', reparam=f'"{reparam}"',
-                    climb=str(climb).lower(), max_iter=1500)
+                    climb=str(climb).lower(), max_iter=2500)
     st = driver.run_path(sc, str(tmp_path / "p.h5"), quiet=True, su=tiny_setup)
     assert st.converged and st.residual < 1e-3, (st.iteration, st.residual)
     assert st.method == method
