@@ -171,6 +171,11 @@ def _check(a):
     print(f"droplet (classical nucleation in this box): critical radius {win['R_star']:.3g}, "
           f"stable radius {win['R_B']:.3g}, initial radius "
           f"{S.mass_balance_radius(sc) if sc.path.droplet_radius == 'auto' else sc.path.droplet_radius:.3g}")
+    from .engine import stabilize_eps
+
+    print(f"method: path.force {sc.path.force}, grid-scale mass penalty eps "
+          f"{stabilize_eps(sc):.4g} (particles.stabilize = {pa.stabilize!r}; energy x volume / "
+          f"mass^2), endpoint relaxation {sc.path.relax_stepper}")
     avail = resources.available_bytes()
     print(f"estimate: {est.describe()}; {est.seconds_per_iteration:.3g} s per string iteration "
           f"(up to {est.seconds_per_iteration * sc.path.max_iter / 60:.3g} min for "

@@ -21,6 +21,7 @@ from .remap import Geometry
 from .errors import BlewUp, Interrupted, UserError
 from .interrupt import SignalGuard
 from .scene import Scene, advice, check_path
+from .stabilize import raised_penalty
 from .stepper import kind_of, make_stepper, relax_kind_of
 from .string import PathString, StringStep, linear_string
 
@@ -194,15 +195,18 @@ def _relax_one_raw(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show):
                 if info["converged"]:
                     return m, P, info
                 eps = flow.engine.stabilize
-                if attempt < STABILIZE_RAISES and auto:
+                nxt = raised_penalty(sc, eps)
+                if attempt < STABILIZE_RAISES and auto and nxt > eps:
                     # F_h + the penalty has no minimum near the droplet: the penalty is too
                     # weak for this interface (measured: 3x the uniform-state criterion
-                    # holds the shipped scenes, density ratio 100 needs 8x)
+                    # holds the shipped scenes, density ratio 100 needs 6x)
                     if show:
                         _warn(f"endpoint {name}: the minimization of F_h ran away along grid-scale "
                               f"mass modes with particles.stabilize = \"auto\" = {eps:.4g}; "
-                              f"retrying with {2 * eps:.4g}")
-                    flow.engine.set_stabilize(2 * eps)
+                              f"retrying with {nxt:.4g}")
+                    flow.engine.set_stabilize(nxt)
+                else:
+                    break
             if show:  # no minimum near m0: the flow relaxes it instead
                 _say(f"endpoint {name}: the minimization of F_h stopped at relative residual "
                      f"{info['residual']:.2e} after {info['iterations']} evaluations "
@@ -495,82 +499,99 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         climb_prev = None
         good = None
     guard.defer = True
-    sc = scaled_scene(sc, f)  # path.dt as the endpoint relaxation found it stable
-    pa = sc.path
-    ctx["phase"] = "string iteration"
-    fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
-    FA, FB = fend.free_energy
-    PhiA, PhiB = (None, None) if fend.external is None else fend.external
-    st = PathString(su.flow, M, P, pa, FA, FB, PhiA, PhiB)
-    st.iteration = it0
-    st.climbing = climbing
-    st.climb_prev = climb_prev
-    if good is None:  # checkpoint of the relaxed endpoints and the initial string
-        good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan,
-                      step_scale=f)
-        good.phase = "relaxed"
-        _write(out, good)
-        ctx["checkpoint"] = True
-    stepper = make_path_stepper(su, sc)
-    if resume:
-        stepper.restore(old.stepper)
-    total = pa.max_iter if max_iter is None else max_iter
-    best = min(hist["residual"]) if hist["residual"] else np.inf
-    converged = False
-    step = None
-    last_ck = time.monotonic()
-    sig = None
-    bar = _bar(total, f"path {sc.name}", quiet)
-    if bar is not None:
-        bar.update(min(it0, total))
-    try:
-        while st.iteration < total:
-            if sig is not None:  # agreed at the end of the last iteration, checkpoint written
-                ctx["message"] = (f"interrupted by {errors.signame(sig)} at iteration "
-                                  f"{st.iteration}: checkpoint written to {out}; continue with --resume")
-                raise Interrupted(sig, ctx["message"])
-            M_prev, P_prev = st.M.copy(), st.P.copy()
-            if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
-                    and hist["residual"][-1] < pa.climb_below):
-                st.climbing = True
-                best = np.inf  # the iteration map changes: the residual may jump up
-            step = st.step()
-            if stepper.name != "explicit":  # st holds G(x); the stepper picks the next x
-                _unpack(stepper.next(_pack(M_prev, P_prev), _pack(st.M, st.P),
-                                     key=(int(st.climbing), int(step.saddle))), st)
-            if ref is None:
-                ref = step.residual if step.residual > 0 else 1.0
-            rel = step.residual / ref
-            bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
-            if bad:
-                st.M, st.P = M_prev, P_prev
-                _write(out, good)
-                raise PathDiverged(
-                    f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
-                    f"smallest mass {np.min(M_prev):.3e}): lower path.dt = {pa.dt}; "
-                    f"last good state (iteration {good.iteration}) kept in {out}")
-            best = min(best, rel)
-            barrier = float(step.H[step.saddle] - step.H[0])
-            hist["residual"].append(rel)
-            hist["barrier"].append(barrier)
-            hist["wall_time"].append(time.perf_counter() - t0)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"res {rel:.2e} barrier {barrier:.5g}")
-            converged = step.climbing or not pa.climb
-            converged = converged and rel < pa.tol
-            if converged:
-                break
-            sig = su.engine.ctx.agree_signal(guard.received)  # every rank stops together
-            if (st.iteration % pa.checkpoint_every == 0 or sig is not None
-                    or time.monotonic() - last_ck >= pa.checkpoint_seconds):
-                good = _state(su, sc, st, step, hist, ends, False, ref, stepper, step_scale=f)
-                good.phase = "string"
-                _write(out, good)
-                last_ck = time.monotonic()
-    finally:
+    base_sc = sc
+    relaxed_good = good is None  # a fresh run: the string may restart at a smaller step
+    while True:
+        sc = scaled_scene(base_sc, f)  # path.dt as the relaxation (or a restart) found it stable
+        pa = sc.path
+        ctx["phase"] = "string iteration"
+        fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
+        FA, FB = fend.free_energy
+        PhiA, PhiB = (None, None) if fend.external is None else fend.external
+        st = PathString(su.flow, M, P, pa, FA, FB, PhiA, PhiB)
+        st.iteration = it0
+        st.climbing = climbing
+        st.climb_prev = climb_prev
+        if good is None:  # checkpoint of the relaxed endpoints and the initial string
+            good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan,
+                          step_scale=f)
+            good.phase = "relaxed"
+            _write(out, good)
+            ctx["checkpoint"] = True
+        stepper = make_path_stepper(su, sc)
+        if resume:
+            stepper.restore(old.stepper)
+        total = pa.max_iter if max_iter is None else max_iter
+        best = min(hist["residual"]) if hist["residual"] else np.inf
+        converged = False
+        step = None
+        last_ck = time.monotonic()
+        sig = None
+        bar = _bar(total, f"path {sc.name}", quiet)
         if bar is not None:
-            bar.close()
+            bar.update(min(it0, total))
+        try:
+            while st.iteration < total:
+                if sig is not None:  # agreed at the end of the last iteration, checkpoint written
+                    ctx["message"] = (f"interrupted by {errors.signame(sig)} at iteration "
+                                      f"{st.iteration}: checkpoint written to {out}; continue with --resume")
+                    raise Interrupted(sig, ctx["message"])
+                M_prev, P_prev = st.M.copy(), st.P.copy()
+                if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
+                        and hist["residual"][-1] < pa.climb_below):
+                    st.climbing = True
+                    best = np.inf  # the iteration map changes: the residual may jump up
+                step = st.step()
+                if stepper.name != "explicit":  # st holds G(x); the stepper picks the next x
+                    _unpack(stepper.next(_pack(M_prev, P_prev), _pack(st.M, st.P),
+                                         key=(int(st.climbing), int(step.saddle))), st)
+                if ref is None:
+                    ref = step.residual if step.residual > 0 else 1.0
+                rel = step.residual / ref
+                bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
+                if bad:
+                    st.M, st.P = M_prev, P_prev
+                    _write(out, good)
+                    raise PathDiverged(
+                        f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
+                        f"smallest mass {np.min(M_prev):.3e}): lower path.dt = {pa.dt}; "
+                        f"last good state (iteration {good.iteration}) kept in {out}")
+                best = min(best, rel)
+                barrier = float(step.H[step.saddle] - step.H[0])
+                hist["residual"].append(rel)
+                hist["barrier"].append(barrier)
+                hist["wall_time"].append(time.perf_counter() - t0)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(f"res {rel:.2e} barrier {barrier:.5g}")
+                converged = step.climbing or not pa.climb
+                converged = converged and rel < pa.tol
+                if converged:
+                    break
+                sig = su.engine.ctx.agree_signal(guard.received)  # every rank stops together
+                if (st.iteration % pa.checkpoint_every == 0 or sig is not None
+                        or time.monotonic() - last_ck >= pa.checkpoint_seconds):
+                    good = _state(su, sc, st, step, hist, ends, False, ref, stepper, step_scale=f)
+                    good.phase = "string"
+                    _write(out, good)
+                    last_ck = time.monotonic()
+        except PathDiverged as e:
+            # the explicit limit of the string (~ spacing^2 / eta) below path.dt: start the
+            # string again from the (dt-independent) endpoints at a quarter of the step
+            if not (relaxed_good and f > 0.25 ** STEP_RETRIES):
+                raise
+            f /= 4
+            if _root():
+                _warn(f"{e}; restarting the string from the relaxed endpoints with path.dt = "
+                      f"{scaled_scene(base_sc, f).path.dt:.4g} (x {f:g}; set a smaller path.dt in "
+                      f"the scene to skip this)")
+            hist = {k: [] for k in hist}
+            good = None
+            continue
+        finally:
+            if bar is not None:
+                bar.close()
+        break
     # final energies of the state as it is now (after the last update)
     final = _evaluated(st, step.residual if step else np.nan, step.climbing if step else False)
     res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0,

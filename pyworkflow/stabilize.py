@@ -88,10 +88,11 @@ def lattice_symbols(kernel, dimension, lattice, spacing, nk=None):
     return kz, w, g
 
 
-def required_penalty(scene, nk=None, nrho=200) -> float:
+def required_penalty(scene, nk=None, nrho=200, background=True) -> float:
     """Smallest eps >= 0 with S_h + eps (1 - w)^2 >= 0 on the grid-scale modes that the
     continuum keeps stable, for densities between the binodal ones (energy x volume /
-    mass^2: the unit of f''; reduced units of the scene)."""
+    mass^2: the unit of f''; reduced units of the scene).  ``background=False`` leaves
+    the scene's background pressure out (it adds to p~)."""
     from .kernel import Kernel
 
     fl, pa = scene.fluid, scene.particles
@@ -104,7 +105,8 @@ def required_penalty(scene, nk=None, nrho=200) -> float:
     kz, w, g2, k2 = kz[grid], w[grid], g2[grid], k2[grid]
     lo, hi = model.binodal()
     rho = np.linspace(lo, hi, nrho)
-    ptil = model.p(rho) + fl.background_pressure - np.maximum(model.omega(rho), 0.0)
+    pb = fl.background_pressure if background else 0.0
+    ptil = model.p(rho) + pb - np.maximum(model.omega(rho), 0.0)
     f2 = model.d2f(rho)
     S = (f2[:, None] * w**2 + 2 * (ptil / rho**2)[:, None] * w * (1 - w)
          + fl.kappa * g2[None, :])
@@ -117,3 +119,12 @@ def auto_penalty(scene) -> float:
     """The scene default of ``particles.stabilize = "auto"``: SAFETY x
     :func:`required_penalty` (0 if the discretization needs none)."""
     return SAFETY * required_penalty(scene)
+
+
+def raised_penalty(scene, eps: float) -> float:
+    """The next penalty to try when the minimization of F_h ran away at ``eps``: 2 eps,
+    or, from 0 (a background pressure makes the uniform-state criterion vanish, yet
+    interfaces can still run away), the "auto" value of the scene without it."""
+    if eps > 0:
+        return 2.0 * eps
+    return SAFETY * required_penalty(scene, background=False)

@@ -18,7 +18,7 @@ import os
 
 import pytest
 
-from pyworkflow import cli, dynamics
+from pyworkflow import cli, driver, dynamics, pathfile
 from pyworkflow import scene as S
 
 DYN = """
@@ -261,3 +261,41 @@ def test_ratio100_droplet_is_a_minimum_once_the_penalty_is_raised(capsys):
         su.close()
     err = capsys.readouterr().err
     assert "ran away" in err and "retrying with" in err
+
+
+ETA100 = """
+name = "eta100"
+dimension = 2
+box = [10.0, 10.0]
+[fluid]
+A = 0.5
+rho_v = 1.0
+rho_l = 3.0
+kappa = 1.0
+rho_mean = 1.38
+eta = [100.0, 100.0]
+[particles]
+spacing = 0.5
+sigma = 0.6
+[path]
+images = 7
+"""
+
+
+def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
+    """eta = 100 at the default dt = 0.05: the endpoints are minima of F_h (no step), the
+    string's explicit limit (~ spacing^2/eta) is below dt, and it blows up at iteration
+    38 (measured); the driver warns, starts the string again from the same endpoints at
+    dt/4 and converges (231 iterations, barrier within 2 % of the eta = 3 scene's:
+    the barrier does not depend on eta, the string tolerance leaves ~1 %); the file
+    records step_scale = 0.25.  Without the restart: exit 3 naming path.dt."""
+    sc = tmp_path / "eta100.toml"
+    sc.write_text(ETA100)
+    out = tmp_path / "p.h5"
+    rc, last = run_cli(["path", sc, "-o", out], capsys)
+    assert rc == 0, last
+    st = pathfile.read(str(out))
+    assert st.converged and st.step_scale == 0.25
+    base = driver.run_path(S.parse(ETA100.replace("[100.0, 100.0]", "[3.0, 3.0]")),
+                           str(tmp_path / "b.h5"), quiet=True)
+    assert base.step_scale == 1.0 and abs(st.barrier / base.barrier - 1) < 0.02
