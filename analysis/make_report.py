@@ -606,7 +606,12 @@ def main():
           "each section; this file is overwritten.  The stored outputs were computed with "
           "version 0.1, whose default kernel was the cut Gaussian (rows marked tapered / rc = 4σ "
           "name the other settings); version 0.2 makes the tapered kernel the default, whose "
-          "sequences have no cutoff floor (the rows marked tapered).\n"]
+          "sequences have no cutoff floor (the rows marked tapered).  Version 0.3 changes the "
+          "method (chemical-potential force, grid-scale mass penalty, endpoints as minima of "
+          "F_h; README \"Grid-scale mass modes\"): section 4 (the stability map) was re-run "
+          "with it; sections 1-3 and 5-7 are the earlier measurements (the continuum values do "
+          "not depend on the method; the penalty moves the discrete barriers by +0.3 % to "
+          "+0.6 % on the shipped scenes).\n"]
     summary_section(md)
     continuum_section(md)
     error_runtime_section(md, plt)

@@ -98,7 +98,8 @@ def test_ratio10_droplet_is_stationary_with_the_filter():
 def test_ratio10_droplet_is_stationary_with_the_defaults():
     """Issue 9: the ratio-10 droplet with the default method (chemical-potential force,
     grid-scale mass penalty "auto") and no hand-tuned key is a true stationary point:
-    its endpoint B, the minimum of F_h over the masses, has a flow residual <= 1e-6 of
+    its endpoint B, the minimum of F_h over the masses (found by L-BFGS in <= 500
+    evaluations with the "auto" penalty), has a flow residual <= 1e-6 of
     the initial rate (the default path.relax_tol), and 2,000 explicit flow steps from it
     (t = 100) keep the residual below 1e-5 of the initial rate and the grid-scale
     masses within 1 % (without the penalty and with the particle force of 0.2 they
@@ -116,6 +117,12 @@ def test_ratio10_droplet_is_stationary_with_the_defaults():
         out = driver.relax_endpoints_at(su, quiet=True)
         B = out["B"]
         assert B["info"]["stop"] == "tolerance" and B["info"]["residual"] <= 1e-6
+        # ... as the minimum of F_h with the "auto" penalty (not raised, not the flow):
+        # measured 64 evaluations
+        from pyworkflow.stabilize import auto_penalty
+
+        assert B["info"]["stabilize"] == pytest.approx(auto_penalty(sc), rel=1e-12)
+        assert B["info"]["iterations"] <= 500
         m0, _ = endpoints.KINDS["droplet"].initial(sc, g)
         r0 = endpoints.initial_rate(su.flow, m0, np.zeros((len(m0), 2)))
         a0 = float(np.sqrt(np.mean(filt.grid_part(B["m"]) ** 2)))
