@@ -43,10 +43,17 @@ class Flow:
         of the mass rate -sum_j Q_jk m_k v_k, so that its power is -dF_h/dt exactly.  The
         forcing of a [shear] scene is added as the particle force itself (it is not the
         gradient of a potential: fix shear/forcing switches between two layers)."""
+        g = self.g
         mu = fr.mu if fr.phi is None else fr.mu - fr.phi[None]  # (K, N)
+        if not hasattr(g, "_QcatT"):  # [Q_0^T; ...; Q_{d-1}^T] (d N x N), once per geometry
+            import scipy.sparse as sp
+
+            g._QcatT = sp.vstack([Qa.T for Qa in g.Q]).tocsr()
+        N = M.shape[1]
+        R = g._QcatT @ np.ascontiguousarray(mu.T)  # (d N, K): all images in one product
         out = np.empty(fr.fc.shape)
-        for a, Qa in enumerate(self.g.Q):
-            out[..., a] = M * (Qa.T @ mu.T).T
+        for a in range(len(g.Q)):
+            out[..., a] = M * R[a * N:(a + 1) * N].T
         if fr.fext is not None:
             out += fr.fext
         return out
