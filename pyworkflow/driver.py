@@ -192,8 +192,14 @@ def _relax_one_raw(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show):
             for attempt in range(STABILIZE_RAISES + 1 if auto else 1):
                 m, P, info = endpoints.minimize(flow, m0, tol=pa.relax_tol, ref=ref, progress=prog,
                                                 max_iter=pa.relax_max_iter)
-                if info["converged"]:
+                if info["converged"] and not _left_droplet(sc, flow, ep, m):
                     return m, P, info
+                if info["converged"]:  # L-BFGS is no flow: it can step over a shallow barrier
+                    if show:
+                        _say(f"endpoint {name}: the minimization of F_h left the droplet's basin "
+                             f"(measured on a shallow van der Waals droplet); relaxing with the "
+                             f"flow instead", quiet)
+                    break
                 eps = flow.engine.stabilize
                 nxt = raised_penalty(sc, eps)
                 if attempt < STABILIZE_RAISES and auto and nxt > eps:
@@ -207,7 +213,7 @@ def _relax_one_raw(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show):
                     flow.engine.set_stabilize(nxt)
                 else:
                     break
-            if show:  # no minimum near m0: the flow relaxes it instead
+            if show and not info["converged"]:  # no minimum near m0: the flow relaxes it
                 _say(f"endpoint {name}: the minimization of F_h stopped at relative residual "
                      f"{info['residual']:.2e} after {info['iterations']} evaluations "
                      f"(particles.stabilize = {flow.engine.stabilize:.4g}); relaxing with the "
@@ -221,6 +227,14 @@ def _relax_one_raw(flow: Flow, sc: Scene, name, ep, m0, P0, ref, quiet, show):
 
 
 STABILIZE_RAISES = 3  # "auto" penalty: doubled up to 3 times (x 8) when B's minimization runs away
+
+
+def _left_droplet(sc: Scene, flow: Flow, ep, m) -> bool:
+    """A droplet endpoint whose masses hold no cell above the mid density any more."""
+    if ep.kind != "droplet":
+        return False
+    fl = sc.fluid
+    return float(np.max(m / flow.g.volume)) < 0.5 * (fl.rho_v + fl.rho_l)
 
 
 def _say_stop(name, info, pa, quiet):

@@ -299,3 +299,43 @@ def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
     base = driver.run_path(S.parse(ETA100.replace("[100.0, 100.0]", "[3.0, 3.0]")),
                            str(tmp_path / "b.h5"), quiet=True)
     assert base.step_scale == 1.0 and abs(st.barrier / base.barrier - 1) < 0.02
+
+
+VDW = """
+name = "vdw"
+dimension = 2
+box = [12.0, 12.0]
+[fluid]
+model = "vdw"
+kT_eos = 1.0
+a = 0.75
+b = 0.2
+kappa = 0.079
+rho_mean = 1.0
+eta = [1.0, 2.0]
+[particles]
+spacing = 0.5
+sigma = 0.6
+[path]
+images = 8
+"""
+
+
+def test_minimization_that_leaves_the_droplet_falls_back_to_the_flow(capsys):
+    """A shallow van der Waals droplet (continuum: 0.042 below the uniform state, barrier
+    0.058): L-BFGS from the initial droplet steps over the barrier to the uniform
+    minimum (measured: the densest cell 1.0 < the mid density 1.74); the driver says so
+    and relaxes B with the flow instead, which keeps the droplet (densest cell above
+    the mid density).  Without the check the run stops with "endpoint B dissolved"."""
+    from pyworkflow import driver
+
+    sc = S.parse(VDW)
+    su = driver.setup(sc)
+    try:
+        out = driver.relax_endpoints_at(su, quiet=False)
+        mid = 0.5 * (sc.fluid.rho_v + sc.fluid.rho_l)
+        assert (out["B"]["m"] / su.geometry.volume).max() > mid
+        assert out["B"]["info"]["stop"] != "tolerance" or out["B"]["info"]["iterations"] > 500
+    finally:
+        su.close()
+    assert "left the droplet's basin" in capsys.readouterr().err
