@@ -62,16 +62,18 @@ def test_newton_krylov_saddle_matches_string(path, nk):
 
 
 def test_newton_krylov_saddle_modes(path, nk):
-    """The critical point has exactly one *smooth* unstable mode, the nucleus growth
-    (eigenvalue about -2.9, smoothness |Bv|/|v| about 0.94); the other negative modes are
-    grid-scale (smoothness < 0.3; measured 0.09 and below), the checkerboard modes of
-    DESIGN.md §3 (v) where the pressure is negative.  The second eigenvalue is also
-    checked to be well separated (measured -0.2 vs -2.9)."""
+    """The critical point has exactly one unstable mode, the nucleus growth (smooth:
+    |Bv|/|v| > 0.8), once the translations are set aside: the next two eigenvalues
+    are within 1e-3 of |w_0| of zero or positive.  (0.2, without the grid-scale mass
+    penalty, had a handful of grid-scale negative modes there, the checkerboard modes
+    of DESIGN.md §3 (v); see tests/test_stabilize.py.)"""
     su, _ = path
     w, smooth, _ = saddle.hessian_modes(su, nk.mass, k=3)
+    print("eigenvalues", w, "smoothness", smooth)
     assert w[0] < 0 and smooth[0] > 0.8
-    assert w[1] > 0.25 * w[0]
-    assert np.all(smooth[1:][w[1:] < 0] < 0.3)
+    # with the grid-scale mass penalty (0.3 default) nothing else is unstable: the next
+    # eigenvalues are the two translations (~0 either sign, lattice pinning) or positive
+    assert np.all(w[1:] > -1e-3 * abs(w[0])), w
 
 
 def test_downhill_from_either_side(path):
