@@ -275,7 +275,15 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene):
             raise val
         out[name] = val
         _say_stop(name, val["info"], pa, quiet)
-    su.engine.set_stabilize(out["B"]["info"]["stabilize"])  # as B's owner raised it
+    eps = out["B"]["info"]["stabilize"]
+    su.engine.set_stabilize(eps)  # as B's owner raised it
+    if eps != out["A"]["info"]["stabilize"]:
+        # the serial run relaxes A after B, with B's raised penalty and B's initial rate as
+        # its scale: do the same on every rank (A is the uniform state: a few evaluations)
+        m0, P0 = epA.initial(sc, su.geometry)
+        m, P, info = _relax_one(flow, sc, "A", epA, m0, P0, out["B"]["info"]["history"][0],
+                                quiet, show=ctx.root)
+        out["A"] = dict(m=m, P=P, info=info, kind=epA.kind)
     return out
 
 
