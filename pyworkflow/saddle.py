@@ -28,7 +28,11 @@ What works (measured on ``inputs/scenes/droplet-2d-small.toml``, N = 1600):
   of grid-scale ones localized in the core (-0.2 ... -0.1); the droplet endpoint B has
   the same grid-scale ones (it is a critical point of the flow, not a minimum of F_h over
   masses).  They cost almost nothing in F_h, so the energy check is unaffected.
-  :func:`hessian_modes` measures this.
+  :func:`hessian_modes` measures this.  (Measured with 0.2's plain F_h.  The grid-scale
+  mass penalty of 0.3, ``particles.stabilize``, removes them: the critical point has
+  one unstable mode beyond the two translations, B is a minimum, and with the
+  chemical-potential force the flow's stationary points at rest are exactly these
+  critical points; tests/test_path_saddle.py, README "Grid-scale mass modes".)
 * Restricting the unknowns to remapped (smooth) increments, m = m0 + B c with the
   Galerkin equations B^T (mu - lambda) = 0, sum(c) = 0 (``space="remap"``), has the same
   solution (B is invertible) but the Jacobian B^T H B, whose grid-scale eigenvalues are
