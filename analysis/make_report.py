@@ -608,8 +608,9 @@ def main():
           "name the other settings); version 0.2 makes the tapered kernel the default, whose "
           "sequences have no cutoff floor (the rows marked tapered).  Version 0.3 changes the "
           "method (chemical-potential force, grid-scale mass penalty, endpoints as minima of "
-          "F_h; README \"Grid-scale mass modes\"): section 4 (the stability map) was re-run "
-          "with it; sections 1-3 and 5-7 are the earlier measurements (the continuum values do "
+          "F_h; README \"Grid-scale mass modes\"): section 4 (the stability map) and the "
+          "droplet-2d-small sweeps of section 2 and its `refine` row of section 3 were re-run with it; the rest of sections 1-3 "
+          "and 5-7 are the earlier measurements (the continuum values do "
           "not depend on the method; the penalty moves the discrete barriers by +0.3 % to "
           "+0.6 % on the shipped scenes).\n"]
     summary_section(md)
