@@ -295,7 +295,6 @@ def minimize(flow: Flow, m, tol=1e-6, max_iter=2000, ref=None, progress=None):
     P0 = np.zeros((1, n, d))
     total = float(np.sum(m))
     floor = 1e-12 * total / n
-    hist = []
     calls = [0]
 
     def full(z):  # masses of total mass `total` from positive z
@@ -319,9 +318,8 @@ def minimize(flow: Flow, m, tol=1e-6, max_iter=2000, ref=None, progress=None):
                                    ftol=1e-15, maxcor=20))
     mm = full(res.x)
     r = initial_rate(flow, mm, P0[0])
-    hist = [r0, r]
     H = float(flow.forces(mm[None], P0).potential[0])
     stop = "tolerance" if r <= tol * scale else "minimize"
     return mm, P0[0].copy(), dict(residual=r / scale, abs_residual=r, iterations=calls[0],
-                                  best_iteration=calls[0], H=H, history=hist,
+                                  best_iteration=calls[0], H=H, history=[r0, r],
                                   converged=stop == "tolerance", stop=stop, rejected=0)

@@ -37,6 +37,24 @@ def fd_forces(sys, x, atoms):
     return out
 
 
+def fd_mu(sys, m, atoms):
+    """dE/dm_k by central differences (step 1e-6 of the mean mass) for the listed
+    atoms; the masses are set back to m."""
+    hm = 1e-6 * m.mean()
+    out = []
+    for k in atoms:
+        e = []
+        for s in (+1, -1):
+            mm = m.copy()
+            mm[k] += s * hm
+            sys.set_masses(mm)
+            sys.evaluate()
+            e.append(sys.energy())
+        out.append((e[0] - e[1]) / (2 * hm))
+    sys.set_masses(m)
+    return np.array(out)
+
+
 @pytest.mark.parametrize(
     "dim,cut,fe,kernel",
     [
@@ -73,18 +91,8 @@ def test_mu_is_mass_derivative_of_energy(make_system, dim):
     sys = make_system(box, x, m, split=True)
     sys.evaluate()
     _, _, mu = sys.split_forces()
-    hm = 1e-6 * m.mean()
-    errs = []
-    for k in [0, 3, len(m) // 2, len(m) - 1]:
-        e = []
-        for s in (+1, -1):
-            mm = m.copy()
-            mm[k] += s * hm
-            sys.set_masses(mm)
-            sys.evaluate()
-            e.append(sys.energy())
-        errs.append(abs((e[0] - e[1]) / (2 * hm) - mu[k]))
-    assert max(errs) / np.abs(mu).max() < TOL
+    atoms = [0, 3, len(m) // 2, len(m) - 1]
+    assert np.abs(fd_mu(sys, m, atoms) - mu[atoms]).max() / np.abs(mu).max() < TOL
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -19,7 +19,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from conftest import documented_kernel, random_config
-from test_pair_fd import TOL, fd_forces
+from test_pair_fd import TOL, fd_forces, fd_mu
 from test_pair_parallel import rel, run_eval
 
 EPS = 0.5  # a penalty of the size the scenes use (O(0.1-1)): E_s ~ 1-10 % of F_h here
@@ -46,18 +46,8 @@ def test_mu_is_mass_derivative_with_stabilize(make_system, dim):
     box, x, m, sys = _system(make_system, dim, EPS, split=True)
     sys.evaluate()
     _, _, mu = sys.split_forces()
-    hm = 1e-6 * m.mean()
-    errs = []
-    for k in [0, 5, len(m) // 2, len(m) - 1]:
-        e = []
-        for s in (+1, -1):
-            mm = m.copy()
-            mm[k] += s * hm
-            sys.set_masses(mm)
-            sys.evaluate()
-            e.append(sys.energy())
-        errs.append(abs((e[0] - e[1]) / (2 * hm) - mu[k]))
-    assert max(errs) / np.abs(mu).max() < TOL
+    atoms = [0, 5, len(m) // 2, len(m) - 1]
+    assert np.abs(fd_mu(sys, m, atoms) - mu[atoms]).max() / np.abs(mu).max() < TOL
 
 
 def test_added_energy_is_the_documented_penalty(make_system):

@@ -15,11 +15,15 @@ below what an unstable one does within a few samples.
 from __future__ import annotations
 
 import os
+import re
 
 import pytest
 
 from pyworkflow import cli, driver, dynamics, pathfile
 from pyworkflow import scene as S
+
+from conftest import TINY_SCENE
+from test_models import VDW_SCENE as VDW  # a shallow van der Waals droplet
 
 DYN = """
 name = "blowup"
@@ -263,23 +267,8 @@ def test_ratio100_droplet_is_a_minimum_once_the_penalty_is_raised(capsys):
     assert "ran away" in err and "retrying with" in err
 
 
-ETA100 = """
-name = "eta100"
-dimension = 2
-box = [10.0, 10.0]
-[fluid]
-A = 0.5
-rho_v = 1.0
-rho_l = 3.0
-kappa = 1.0
-rho_mean = 1.38
-eta = [100.0, 100.0]
-[particles]
-spacing = 0.5
-sigma = 0.6
-[path]
-images = 7
-"""
+# the tiny scene with eta = 100 and the default steps (no dt, no relax_tol)
+ETA100 = re.sub(r"(?m)^(dt|relax_tol) = .*\n", "", TINY_SCENE).replace("[3.0, 3.0]", "[100.0, 100.0]")
 
 
 def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
@@ -299,26 +288,6 @@ def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
     base = driver.run_path(S.parse(ETA100.replace("[100.0, 100.0]", "[3.0, 3.0]")),
                            str(tmp_path / "b.h5"), quiet=True)
     assert base.step_scale == 1.0 and abs(st.barrier / base.barrier - 1) < 0.02
-
-
-VDW = """
-name = "vdw"
-dimension = 2
-box = [12.0, 12.0]
-[fluid]
-model = "vdw"
-kT_eos = 1.0
-a = 0.75
-b = 0.2
-kappa = 0.079
-rho_mean = 1.0
-eta = [1.0, 2.0]
-[particles]
-spacing = 0.5
-sigma = 0.6
-[path]
-images = 8
-"""
 
 
 def test_minimization_that_leaves_the_droplet_falls_back_to_the_flow(capsys):
