@@ -70,3 +70,11 @@ set_target_properties(sphkortewegplugin PROPERTIES PREFIX "" SUFFIX ".so"
   OUTPUT_NAME "sphkortewegplugin")
 
 install(TARGETS sphkortewegplugin LIBRARY DESTINATION pyworkflow/_plugin)
+
+# The remapped-rate kernels of pyworkflow.flow (plain C ABI, no LAMMPS, no MPI calls),
+# loaded by pyworkflow.native with ctypes.  Its name must not end in "plugin.so": LAMMPS
+# auto-loads every such file of the plugin folder.
+add_library(pwrates SHARED remap_rates.cpp)
+target_compile_options(pwrates PRIVATE -O3 -Wall -Wextra -Wno-psabi)
+set_target_properties(pwrates PROPERTIES OUTPUT_NAME "pwrates")
+install(TARGETS pwrates LIBRARY DESTINATION pyworkflow/_plugin)

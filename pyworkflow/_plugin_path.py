@@ -14,8 +14,9 @@ from importlib import metadata
 PLUGIN_FILE = "sphkortewegplugin.so"
 
 
-def plugin_library() -> str:
-    """Absolute path of the installed plugin library.
+def plugin_library(name: str = PLUGIN_FILE) -> str:
+    """Absolute path of the installed plugin library (or of another library ``name``
+    installed beside it, such as pyworkflow.native's ``libpwrates.so``).
 
     Looked up in the installed distribution's file list, so that it is found even
     when ``pyworkflow`` itself is imported from a source checkout.
@@ -25,13 +26,13 @@ def plugin_library() -> str:
     except metadata.PackageNotFoundError:
         files = []
     for f in files:
-        if str(f).endswith(PLUGIN_FILE):
+        if str(f).endswith(name):
             return str(f.locate().resolve())
-    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_plugin", PLUGIN_FILE)
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "_plugin", name)
     if os.path.exists(here):
         return here
     raise FileNotFoundError(
-        f"{PLUGIN_FILE} is not installed: run `make install` (pip install --no-build-isolation .)"
+        f"{name} is not installed: run `make install` (pip install --no-build-isolation .)"
     )
 
 

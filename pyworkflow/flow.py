@@ -22,12 +22,19 @@ from .remap import Geometry
 
 
 class Flow:
-    def __init__(self, geometry: Geometry, engine, momentum_weight: float, force: str = "particle"):
+    def __init__(self, geometry: Geometry, engine, momentum_weight: float, force: str = "particle",
+                 native: bool = True):
         self.g = geometry
         self.engine = engine
         self.lam = float(momentum_weight)
         self.w = 1.0 / geometry.volume  # (N,)
         self.chemical = force == "chemical"
+        # the compiled rates (pyworkflow.native), or None: the scipy reference below
+        self.kernels = None
+        if native:
+            from .native import kernels
+
+            self.kernels = kernels(geometry)
 
     # -- energies ------------------------------------------------------------
     @staticmethod
@@ -39,6 +46,27 @@ class Flow:
         return self.engine.evaluate_images(M, P, want_mu=self.chemical)
 
     def chemical_force(self, M, fr: ImageForces):
+        """F^mu_k = m_k sum_j Q_jk mu_j (+ F^ext_k) (K, N, d): the compiled kernel where
+        it is installed, else :meth:`chemical_force_reference`."""
+        if self.kernels is None:
+            return self.chemical_force_reference(M, fr)
+        rk = self.kernels
+        Kp = rk.padded(len(M))
+        F = self._chemical_blocked(rk.blocked(M, Kp, 1.0), fr)  # (Kp/W, N, d, W)
+        return F.transpose(0, 3, 1, 2).reshape((Kp,) + F.shape[1:3])[: len(M)]
+
+    def _chemical_blocked(self, Mb, fr: ImageForces):
+        """F^mu (+ F^ext) of the images, blocked (Kp/W, N, d, W), from blocked masses
+        (Kp/W, N, W) (:meth:`pyworkflow.native.RateKernels.blocked`)."""
+        rk = self.kernels
+        Kp = Mb.shape[0] * Mb.shape[2]
+        mu = fr.mu if fr.phi is None else fr.mu - fr.phi[None]  # (K, N)
+        F = rk.chemical_force(Mb, rk.blocked(mu, Kp))
+        if fr.fext is not None:
+            F += rk.blocked(fr.fext, Kp)
+        return F
+
+    def chemical_force_reference(self, M, fr: ImageForces):
         """F^mu_k = m_k sum_j Q_jk mu_j (+ F^ext_k) (K, N, d), mu = dF_h/dm: the adjoint
         of the mass rate -sum_j Q_jk m_k v_k, so that its power is -dF_h/dt exactly.  The
         forcing of a [shear] scene is added as the particle force itself (it is not the
@@ -61,7 +89,20 @@ class Flow:
     def rate_parts(self, M, P, fr: ImageForces):
         """The parts of the remapped rates that are odd and even in the sign s of the
         flow: b(s) = (s dm_odd, s dP_odd + dP_even), with dm_odd, dP_odd the rates of
-        (r_dot, P_dot) = (v, F^C) and dP_even = B (-R v).  Shapes (K, N), (K, N, d)."""
+        (r_dot, P_dot) = (v, F^C) and dP_even = B (-R v).  Shapes (K, N), (K, N, d).
+        The compiled kernel (:mod:`pyworkflow.native`: one pass over the operators for
+        all images) where it is installed, else :meth:`rate_parts_reference`."""
+        if self.kernels is None:
+            return self.rate_parts_reference(M, P, fr)
+        rk = self.kernels
+        K = len(M)
+        Kp = rk.padded(K)  # blocks of W images: M (Kp/W, N, W), vectors (Kp/W, N, d, W)
+        Mb = rk.blocked(M, Kp, 1.0)
+        fc = self._chemical_blocked(Mb, fr) if self.chemical else rk.blocked(fr.fc, Kp)
+        return rk.rate_parts(Mb, rk.blocked(P, Kp), fc, rk.blocked(fr.ff, Kp), K)
+
+    def rate_parts_reference(self, M, P, fr: ImageForces):
+        """:meth:`rate_parts` with scipy's sparse products (the reference of the kernel)."""
         # Eq. (15) as Geometry.field_rate writes it, with the sparse products batched:
         # one product of Qcat = [Q_0 ... Q_{d-1}] with the stacked fluxes m v_b and
         # P_a v_b of all images, one of B with F^C and -R v of all images (images as
@@ -81,7 +122,7 @@ class Flow:
             g._Qcat = sp.hstack(g.Q).tocsr()
         QU = g._Qcat @ U.reshape(d * N, (1 + d) * K)
         RHS = np.empty((N, 2 * d * K))
-        fc = self.chemical_force(M, fr) if self.chemical else fr.fc
+        fc = self.chemical_force_reference(M, fr) if self.chemical else fr.fc
         for a in range(d):
             RHS[:, a * K:(a + 1) * K] = fc[..., a].T
             RHS[:, (d + a) * K:(d + a + 1) * K] = fr.ff[..., a].T

@@ -138,18 +138,29 @@ class Anderson:
         self.plain = bool(int(state.get("plain", 0)))
         self.restart_calls = [int(c) for c in np.asarray(state.get("restart_calls", []), dtype=np.int64).ravel()]
 
-    def _push(self, df, dg):
+    def _push(self, df, dg, fw):
+        """Store the new differences (overwriting the oldest row when full) and return
+        dF @ fw over the filled rows (the right-hand side of the normal equations).
+        One pass over dF gives both the new row of the Gram matrix and dF @ fw (two
+        columns in one product: the buffers are m x n, tens of MB on a large scene)."""
         if self._dF is None:
             self._dF = np.zeros((self.m, df.size))
             self._dG = np.zeros((self.m, dg.size))
         i = self._pos
+        k_old = self._k
+        U = self._dF[:k_old] @ np.stack([fw, df], axis=1) if k_old else np.zeros((0, 2))
         self._dF[i] = df
         self._dG[i] = dg
         self._k = min(self._k + 1, self.m)
         self._pos = (i + 1) % self.m
-        col = self._dF[: self._k] @ df if self._k < self.m else self._dF @ df
-        self._A[i, : len(col)] = col
-        self._A[: len(col), i] = col
+        col = np.empty(self._k)
+        rhs = np.empty(self._k)
+        col[:k_old], rhs[:k_old] = U[:, 1], U[:, 0]
+        col[i] = df @ df
+        rhs[i] = df @ fw
+        self._A[i, : self._k] = col
+        self._A[: self._k, i] = col
+        return rhs
 
     def next(self, x, gx, key=None):
         self.calls += 1
@@ -174,8 +185,9 @@ class Anderson:
             self.reset()
             self._key = key
         self._best = min(self._best, fn)
+        rhs = None
         if self._last is not None:
-            self._push(fw - self._last[0], gx - self._last[1])
+            rhs = self._push(fw - self._last[0], gx - self._last[1], fw)
         self._last = (fw, gx.copy())
         if self._k == 0:
             return gx
@@ -183,7 +195,7 @@ class Anderson:
         A = self._A[:k, :k].copy()
         A[np.diag_indices_from(A)] += self.rcond * max(float(np.max(np.diag(A))), 1e-300)
         try:
-            gamma = np.linalg.solve(A, self._dF[:k] @ fw)
+            gamma = np.linalg.solve(A, rhs)
         except np.linalg.LinAlgError:
             self.reset()
             self._key = key

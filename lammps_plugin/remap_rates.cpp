@@ -1,0 +1,228 @@
+// Remapped field rates of K images at fixed particle positions (pyworkflow.flow), as
+// one pass over the sparse remap operators instead of several scipy products.
+//
+// Not part of LAMMPS: a small C library (libpwrates.so) loaded by pyworkflow.native
+// with ctypes.  It computes exactly what pyworkflow.flow.Flow.rate_parts_reference
+// computes with scipy (DESIGN.md eq. 15; tests/test_native_rates.py checks 1e-12):
+//
+//   dm_odd_j  = - sum_k sum_b Q_b,jk P_k,b                       (mass flux m v = P)
+//   dP_odd_j  =   sum_k [ B_jk F^C_k - P_k (sum_b Q_b,jk v_k,b) ]  (v = P/m)
+//   dP_even_j =   sum_k B_jk F^f_k                                (friction -R v)
+//
+// and the chemical-potential force F^mu_k,a = m_k sum_j Q_a,jk mu_j.  The operators
+// B, Q_0 .. Q_{d-1} are stored on their common sparsity pattern (CSR, rows = cells j,
+// values (nnz, 1 + d) = B, Q_0, ...); the transposed pattern (rows = particles k,
+// values (nnz, d)) serves the chemical force.  Per-particle inputs are blocked by W
+// images (W = pw_rates_width(), K a multiple of it): masses and mu (K/W, n, W), vectors
+// (K/W, n, d, W), so that one block of W images of a particle is one contiguous piece
+// (a cache line in 2D) and the innermost operations are vectors over those W images;
+// each block of images is one sweep over the operators (its working set stays in the
+// L1 cache).  The rates come out image-major, (K, n) and (K, n, d), as the string holds
+// its images.  Each image's sums are done in
+// the same order whatever K is, so splitting the images over MPI ranks changes nothing.
+
+#include <algorithm>
+#include <cstdint>
+#include <vector>
+
+namespace {
+
+// The layout blocks W = 4 images (one cache line per 2D vector in 2D).  The kernels
+// below work on vectors of L doubles (GCC/clang vector extensions), W / L of them per
+// block: L = 4 in the AVX2/FMA build (one register) picked at run time where the CPU
+// has it, L = 2 otherwise (SSE2, NEON: the native width; 32-byte vectors lowered to
+// 16-byte ones go through the stack there, measured 10x slower).
+constexpr int W = 4;
+typedef double vec2 __attribute__((vector_size(2 * sizeof(double))));
+typedef double vec4 __attribute__((vector_size(4 * sizeof(double))));
+
+// unaligned loads and stores (the alignment attribute of a typedef does not survive as
+// a template argument: memcpy, which compiles to one unaligned vector move)
+template <class V> __attribute__((always_inline)) inline V load(const double *p)
+{
+  V v;
+  __builtin_memcpy(&v, p, sizeof(V));
+  return v;
+}
+template <class V> __attribute__((always_inline)) inline void store(double *p, V v)
+{
+  __builtin_memcpy(p, &v, sizeof(V));
+}
+
+// The accumulators of a cell j (one block of images) stay in registers while the loop
+// runs over its particles k; each block of images is one sweep over the operators.
+template <int D, class V>
+__attribute__((always_inline)) inline void rate_parts_body(
+    int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices, const double *vals,
+    const double *__restrict M, const double *__restrict P, const double *__restrict FC,
+    const double *__restrict FF, double *__restrict dm, double *__restrict dPodd,
+    double *__restrict dPeven, double *__restrict V_)
+{
+  constexpr int L = sizeof(V) / sizeof(double), NV = W / L, DW = D * W;
+  for (int64_t c = 0; c < K / W; ++c)
+    for (int64_t k = 0; k < n; ++k)
+      for (int l = 0; l < NV; ++l) {
+        const V m = load<V>(M + (c * n + k) * W + l * L);
+        for (int a = 0; a < D; ++a) {
+          const int64_t o = (c * n + k) * DW + a * W + l * L;
+          store<V>(V_ + o, load<V>(P + o) / m);
+        }
+      }
+  for (int64_t c = 0; c < K / W; ++c) {
+    const double *__restrict Pc = P + c * n * DW;
+    const double *__restrict Vc = V_ + c * n * DW;
+    const double *__restrict Cc = FC + c * n * DW;
+    const double *__restrict Fc = FF + c * n * DW;
+    for (int64_t j = 0; j < n; ++j) {
+      V am[NV] = {}, ao[D][NV] = {}, ae[D][NV] = {};
+      for (int64_t p = indptr[j]; p < indptr[j + 1]; ++p) {
+        const int64_t o = static_cast<int64_t>(indices[p]) * DW;
+        const double *w = vals + p * (1 + D);
+        const double b = w[0];
+        for (int l = 0; l < NV; ++l) {
+          V qv = {}, qp = {}, Pa[D];
+          for (int a = 0; a < D; ++a) {
+            const int64_t e = o + a * W + l * L;
+            Pa[a] = load<V>(Pc + e);
+            qv += w[1 + a] * load<V>(Vc + e);
+            qp += w[1 + a] * Pa[a];
+          }
+          am[l] -= qp;
+          for (int a = 0; a < D; ++a) {
+            const int64_t e = o + a * W + l * L;
+            ao[a][l] += b * load<V>(Cc + e) - Pa[a] * qv;
+            ae[a][l] += b * load<V>(Fc + e);
+          }
+        }
+      }
+      for (int i = 0; i < W; ++i) {
+        const int64_t o = (c * W + i) * n + j;
+        dm[o] = am[i / L][i % L];
+        for (int a = 0; a < D; ++a) {
+          dPodd[o * D + a] = ao[a][i / L][i % L];
+          dPeven[o * D + a] = ae[a][i / L][i % L];
+        }
+      }
+    }
+  }
+}
+
+template <int D, class V>
+__attribute__((always_inline)) inline void chemical_force_body(
+    int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices, const double *vals,
+    const double *__restrict M, const double *__restrict mu, double *__restrict F)
+{
+  constexpr int L = sizeof(V) / sizeof(double), NV = W / L;
+  for (int64_t c = 0; c < K / W; ++c) {
+    const double *__restrict muc = mu + c * n * W;
+    for (int64_t k = 0; k < n; ++k) {
+      V ac[D][NV] = {};
+      for (int64_t p = indptr[k]; p < indptr[k + 1]; ++p) {
+        const double *mj = muc + static_cast<int64_t>(indices[p]) * W;
+        for (int l = 0; l < NV; ++l) {
+          const V m = load<V>(mj + l * L);
+          for (int a = 0; a < D; ++a) ac[a][l] += vals[p * D + a] * m;
+        }
+      }
+      for (int l = 0; l < NV; ++l) {
+        const V Mk = load<V>(M + (c * n + k) * W + l * L);
+        for (int a = 0; a < D; ++a) store<V>(F + ((c * n + k) * D + a) * W + l * L, Mk * ac[a][l]);
+      }
+    }
+  }
+}
+
+#define PW_RATE_ARGS                                                                          \
+  int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices, const double *vals, \
+      const double *M, const double *P, const double *FC, const double *FF, double *dm,      \
+      double *dPodd, double *dPeven, double *Vb
+#define PW_RATE_CALL n, K, indptr, indices, vals, M, P, FC, FF, dm, dPodd, dPeven, Vb
+#define PW_CHEM_ARGS                                                                          \
+  int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices, const double *vals, \
+      const double *M, const double *mu, double *F
+#define PW_CHEM_CALL n, K, indptr, indices, vals, M, mu, F
+
+template <int D> void rate_parts_base(PW_RATE_ARGS) { rate_parts_body<D, vec2>(PW_RATE_CALL); }
+template <int D> void chemical_force_base(PW_CHEM_ARGS) { chemical_force_body<D, vec2>(PW_CHEM_CALL); }
+
+#if defined(__x86_64__) && defined(__GNUC__)
+#define PW_HAVE_AVX2 1
+template <int D> __attribute__((target("avx2,fma"))) void rate_parts_avx2(PW_RATE_ARGS)
+{
+  rate_parts_body<D, vec4>(PW_RATE_CALL);
+}
+template <int D> __attribute__((target("avx2,fma"))) void chemical_force_avx2(PW_CHEM_ARGS)
+{
+  chemical_force_body<D, vec4>(PW_CHEM_CALL);
+}
+bool cpu_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+bool use_avx2 = cpu_avx2;
+bool cpu_has_avx2() { return use_avx2; }
+#endif
+
+template <int D> void rate_parts(PW_RATE_ARGS)
+{
+#ifdef PW_HAVE_AVX2
+  if (cpu_has_avx2()) return rate_parts_avx2<D>(PW_RATE_CALL);
+#endif
+  rate_parts_base<D>(PW_RATE_CALL);
+}
+
+template <int D> void chemical_force(PW_CHEM_ARGS)
+{
+#ifdef PW_HAVE_AVX2
+  if (cpu_has_avx2()) return chemical_force_avx2<D>(PW_CHEM_CALL);
+#endif
+  chemical_force_base<D>(PW_CHEM_CALL);
+}
+
+}    // namespace
+
+extern "C" {
+
+// layout version of the functions below (pyworkflow.native checks it)
+int pw_rates_version() { return 4; }
+
+// the instruction set used: 1 AVX2/FMA, 0 the baseline; force = 0 or 1 selects it (1
+// only where the CPU has it; for the tests of both builds), -1 only asks
+int pw_rates_isa(int force)
+{
+#ifdef PW_HAVE_AVX2
+  if (force >= 0) use_avx2 = force && cpu_avx2;
+  return use_avx2 ? 1 : 0;
+#else
+  return 0;
+#endif
+}
+
+// the caller pads the images to a multiple of this (inputs and outputs)
+int pw_rates_width() { return W; }
+
+// returns 0, or 1 for an unsupported dimension or a K that is not a multiple of W
+int pw_rate_parts(int d, int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices,
+                  const double *vals, const double *M, const double *P, const double *FC,
+                  const double *FF, double *dm, double *dPodd, double *dPeven)
+{
+  if (d < 1 || d > 3 || K % W) return 1;
+  std::vector<double> Vb(static_cast<size_t>(n * K * d));    // v = P/m, blocked as P
+  switch (d) {
+    case 1: rate_parts<1>(n, K, indptr, indices, vals, M, P, FC, FF, dm, dPodd, dPeven, Vb.data()); break;
+    case 2: rate_parts<2>(n, K, indptr, indices, vals, M, P, FC, FF, dm, dPodd, dPeven, Vb.data()); break;
+    default: rate_parts<3>(n, K, indptr, indices, vals, M, P, FC, FF, dm, dPodd, dPeven, Vb.data());
+  }
+  return 0;
+}
+
+int pw_chemical_force(int d, int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices,
+                      const double *vals, const double *M, const double *mu, double *F)
+{
+  if (d < 1 || d > 3 || K % W) return 1;
+  switch (d) {
+    case 1: chemical_force<1>(n, K, indptr, indices, vals, M, mu, F); break;
+    case 2: chemical_force<2>(n, K, indptr, indices, vals, M, mu, F); break;
+    default: chemical_force<3>(n, K, indptr, indices, vals, M, mu, F);
+  }
+  return 0;
+}
+
+}    // extern "C"

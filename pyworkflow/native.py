@@ -1,0 +1,158 @@
+"""Compiled kernels of the remapped rates (``libpwrates.so``, built from
+lammps_plugin/remap_rates.cpp by ``make install`` and installed beside the plugin).
+
+:class:`RateKernels` holds the remap operators of one :class:`pyworkflow.remap.Geometry`
+on their common sparsity pattern and evaluates, for K images at once,
+
+* :meth:`RateKernels.rate_parts`: (dm_odd, dP_odd, dP_even) of eq. (15), as
+  :meth:`pyworkflow.flow.Flow.rate_parts_reference` computes them with scipy;
+* :meth:`RateKernels.chemical_force`: F^mu = m Q^T mu.
+
+One pass over the operators per call instead of three sparse products and their
+transposed copies (measured in analysis/PERF.md); the results agree with the scipy
+ones to round-off (tests/test_native_rates.py: 1e-12 relative).  :func:`kernels` returns
+None when the library is not installed (a source checkout without ``make install``);
+:class:`pyworkflow.flow.Flow` then uses the scipy reference.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+
+import numpy as np
+import scipy.sparse as sp
+
+LIBRARY = "libpwrates.so"
+VERSION = 4
+
+_dp = ctypes.POINTER(ctypes.c_double)
+
+
+@functools.lru_cache(maxsize=1)
+def library():
+    """The loaded library, or None if it is not installed or of another layout."""
+    from ._plugin_path import plugin_library
+
+    try:
+        lib = ctypes.CDLL(plugin_library(LIBRARY))
+    except (FileNotFoundError, OSError):
+        return None
+    if lib.pw_rates_version() != VERSION:
+        return None
+    i64, i32 = ctypes.POINTER(ctypes.c_int64), ctypes.POINTER(ctypes.c_int32)
+    lib.pw_rate_parts.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
+                                  _dp, _dp, _dp, _dp, _dp, _dp, _dp]
+    lib.pw_rates_width.restype = ctypes.c_int
+    lib.pw_rates_isa.argtypes = [ctypes.c_int]
+    lib.pw_chemical_force.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
+                                      _dp, _dp, _dp]
+    return lib
+
+
+def isa(force: int | None = None) -> str:
+    """The instruction set of the kernels: "avx2" (AVX2 and FMA, where the CPU has
+    them) or "baseline"; ``force`` = "avx2" / "baseline" selects one (the tests run
+    both)."""
+    code = -1 if force is None else int(force == "avx2")
+    return "avx2" if library().pw_rates_isa(code) else "baseline"
+
+
+def _ptr(a, kind=_dp):
+    return a.ctypes.data_as(kind)
+
+
+def _on_pattern(pattern, mats):
+    """Values of the sparse matrices ``mats`` on the CSR ``pattern`` (sorted indices),
+    (nnz, len(mats)); every entry of every matrix must lie on the pattern."""
+    n = pattern.shape[1]
+    rows = np.repeat(np.arange(pattern.shape[0]), np.diff(pattern.indptr))
+    keys = rows.astype(np.int64) * n + pattern.indices
+    out = np.zeros((pattern.nnz, len(mats)))
+    for c, X in enumerate(mats):
+        X = X.tocoo()
+        keep = X.data != 0
+        X = sp.coo_matrix((X.data[keep], (X.row[keep], X.col[keep])), shape=X.shape)
+        pos = np.searchsorted(keys, X.row.astype(np.int64) * n + X.col)
+        np.add.at(out[:, c], pos, X.data)  # duplicates of a COO entry add up, as in X
+    return out
+
+
+class RateKernels:
+    """The compiled rates of one geometry (B, Q_0 .. Q_{d-1}, all N x N)."""
+
+    def __init__(self, geometry, lib=None):
+        self.lib = library() if lib is None else lib
+        g = geometry
+        self.n, self.d = g.n, g.dim
+        mats = [g.B] + list(g.Q)
+        pat = abs(mats[0])
+        for X in mats[1:]:
+            pat = pat + abs(X)
+        pat = sp.csr_matrix(pat)
+        pat.sort_indices()
+        self.indptr = pat.indptr.astype(np.int64)
+        self.indices = pat.indices.astype(np.int32)
+        self.vals = np.ascontiguousarray(_on_pattern(pat, mats))  # (nnz, 1 + d)
+        pt = sp.csr_matrix(pat.T)
+        pt.sort_indices()
+        self.indptr_t = pt.indptr.astype(np.int64)
+        self.indices_t = pt.indices.astype(np.int32)
+        self.vals_t = np.ascontiguousarray(_on_pattern(pt, [Q.T for Q in g.Q]))  # (nnz, d)
+
+        self.width = int(self.lib.pw_rates_width())
+
+    def padded(self, K: int) -> int:
+        """K rounded up to the kernels' width (images are processed W at a time)."""
+        return -(-int(K) // self.width) * self.width
+
+    def blocked(self, X, Kp, fill=0.0):
+        """Image-major (K, N) -> (Kp/W, N, W), or (K, N, d) -> (Kp/W, N, d, W): the layout
+        of the kernels (blocks of W images, images innermost), padded with ``fill`` to
+        Kp images (Kp a multiple of W)."""
+        K, W = X.shape[0], self.width
+        out = np.full((Kp,) + X.shape[1:], fill)
+        out[:K] = X
+        out = out.reshape((Kp // W, W) + X.shape[1:])
+        axes = (0, 2, 1) if X.ndim == 2 else (0, 2, 3, 1)
+        return np.ascontiguousarray(out.transpose(axes))
+
+    def rate_parts(self, Ma, Pa, FCa, FFa, K):
+        """Blocked inputs (:meth:`blocked`): M (Kp/W, N, W) (padding 1), P, F^C, F^f
+        (Kp/W, N, d, W); returns the first K images, image-major: (dm_odd (K, N), dP_odd
+        (K, N, d), dP_even (K, N, d))."""
+        n, Kp = Ma.shape[1], Ma.shape[0] * Ma.shape[2]
+        d = self.d
+        args = [np.ascontiguousarray(x, dtype=float) for x in (Ma, Pa, FCa, FFa)]
+        dm, do, de = np.empty((Kp, n)), np.empty((Kp, n, d)), np.empty((Kp, n, d))
+        rc = self.lib.pw_rate_parts(d, n, Kp, _ptr(self.indptr, ctypes.POINTER(ctypes.c_int64)),
+                                    _ptr(self.indices, ctypes.POINTER(ctypes.c_int32)),
+                                    _ptr(self.vals), *(_ptr(a) for a in args),
+                                    _ptr(dm), _ptr(do), _ptr(de))
+        if rc:
+            raise ValueError(f"pw_rate_parts: unsupported dimension {d} or images {Kp}")
+        return dm[:K], do[:K], de[:K]
+
+    def chemical_force(self, Ma, mua):
+        """F^mu (Kp/W, N, d, W) from blocked M, mu (Kp/W, N, W) (:meth:`blocked`)."""
+        n, Kp = Ma.shape[1], Ma.shape[0] * Ma.shape[2]
+        Ma = np.ascontiguousarray(Ma, dtype=float)
+        mua = np.ascontiguousarray(mua, dtype=float)
+        F = np.empty((Ma.shape[0], n, self.d, Ma.shape[2]))
+        rc = self.lib.pw_chemical_force(self.d, n, Kp, _ptr(self.indptr_t, ctypes.POINTER(ctypes.c_int64)),
+                                        _ptr(self.indices_t, ctypes.POINTER(ctypes.c_int32)),
+                                        _ptr(self.vals_t), _ptr(Ma), _ptr(mua), _ptr(F))
+        if rc:
+            raise ValueError(f"pw_chemical_force: unsupported dimension {self.d} or images {Kp}")
+        return F
+
+
+def kernels(geometry):
+    """The :class:`RateKernels` of ``geometry`` (built once and cached on it), or None
+    without the compiled library."""
+    if library() is None:
+        return None
+    rk = getattr(geometry, "_rate_kernels", None)
+    if rk is None:
+        rk = geometry._rate_kernels = RateKernels(geometry)
+    return rk
