@@ -63,6 +63,7 @@ def iteration_time(sc, iters=10):
 
     su = driver.setup(sc)
     try:
+        sc = driver.resolve_dt(su, sc)  # path.dt = "auto": the step a run would take
         A, B = endpoints.for_scene(sc)
         (mA, PA), (mB, PB) = A.initial(sc, su.geometry), B.initial(sc, su.geometry)
         M, P = linear_string(mA, PA, mB, PB, sc.path.images)

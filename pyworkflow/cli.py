@@ -176,6 +176,15 @@ def _check(a):
     print(f"method: path.force {sc.path.force}, grid-scale mass penalty eps "
           f"{stabilize_eps(sc):.4g} (particles.stabilize = {pa.stabilize!r}; energy x volume / "
           f"mass^2), endpoint relaxation {sc.path.relax_stepper}")
+    from .timestep import SAFETY_WAVE, wave_limit
+
+    if sc.path.dt == "auto":
+        print(f"pseudo-time step: path.dt = \"auto\", at most {SAFETY_WAVE * wave_limit(fl):.4g} "
+              f"({SAFETY_WAVE:g} x the limit {wave_limit(fl):.4g} of long sound waves); the run "
+              f"measures the fastest modes and says the step")
+    else:
+        print(f"pseudo-time step: path.dt = {sc.path.dt} (the sound-wave limit is "
+              f"{wave_limit(fl):.4g})")
     avail = resources.available_bytes()
     print(f"estimate: {est.describe()}; {est.seconds_per_iteration:.3g} s per string iteration "
           f"(up to {est.seconds_per_iteration * sc.path.max_iter / 60:.3g} min for "

@@ -37,6 +37,7 @@ class Setup:
     engine: FixedEngine
     flow: Flow
     positions: np.ndarray
+    dt_limit: object = None  # pyworkflow.timestep.StepLimit of path.dt = "auto", once found
 
     def close(self):
         self.engine.close()
@@ -59,6 +60,32 @@ def setup(scene: Scene) -> Setup:
     x = g.positions
     eng = make_engine(scene, x)
     return Setup(scene, g, eng, Flow(g, eng, momentum_weight(scene), scene.path.force), x)
+
+
+def resolve_dt(su: Setup, sc: Scene, quiet: bool = True) -> Scene:
+    """``sc`` with path.dt = "auto" replaced by the step of :func:`pyworkflow.timestep.stable_dt`
+    at endpoint B's initial state (found once per set-up; said unless ``quiet``), or
+    ``sc`` itself when path.dt is a number."""
+    if sc.path.dt != "auto":
+        return sc
+    from dataclasses import replace
+
+    from . import endpoints, timestep
+
+    lim = su.dt_limit
+    if lim is None:
+        _, B = endpoints.for_scene(sc)
+        m0, P0 = B.initial(sc, su.geometry)
+        try:
+            lim = su.dt_limit = timestep.stable_dt(su.flow, sc.fluid, m0, P0)
+        except ValueError as e:
+            raise UserError(f"'path.dt' = \"auto\": {e}") from None
+        if not quiet:
+            f = timestep.SAFETY if lim.kind == "fast modes" else timestep.SAFETY_WAVE
+            _say(f"path.dt = {lim.dt:.4g} (auto: {f:g} x the explicit stability limit "
+                 f"{lim.limit:.4g} of the {lim.kind}; {lim.evaluations} image evaluations)",
+                 quiet)
+    return replace(sc, path=replace(sc.path, dt=lim.dt))
 
 
 def _root() -> bool:
@@ -108,7 +135,7 @@ def relax_endpoints(su: Setup, quiet=False, scene: Scene | None = None):
     step too; :func:`scaled_scene`), up to :data:`STEP_RETRIES` times, with a warning.
     Returns the endpoints as :func:`relax_endpoints_at` and ``"step_scale"``: the
     factor used (1 when the scene's step was stable)."""
-    sc = su.scene if scene is None else scene
+    sc = resolve_dt(su, su.scene if scene is None else scene)  # a number (path.dt = "auto")
     f = 1.0
     times = []  # pseudo-time of each breakdown
     for attempt in range(STEP_RETRIES + 1):
@@ -147,7 +174,7 @@ def relax_endpoints_at(su: Setup, quiet=False, scene: Scene | None = None):
     B is relaxed first; its initial rate |b_0| is the scale of both residuals.
     ``scene`` (default: the setup's) gives the [path] settings.
     """
-    sc = su.scene if scene is None else scene
+    sc = resolve_dt(su, su.scene if scene is None else scene)  # a number (path.dt = "auto")
     if su.engine.ctx.parallel:
         return _relax_endpoints_parallel(su, quiet, sc)
     pa = sc.path
@@ -318,6 +345,13 @@ def _pack(M, P):
     return np.concatenate([M[1:-1].ravel(), P[1:-1].ravel()])
 
 
+def _restore(v, st: PathString):
+    """Interior images exactly as :func:`_pack` stored them."""
+    K2, n = st.M.shape[0] - 2, st.M.shape[1]
+    st.M[1:-1] = v[: K2 * n].reshape(K2, n)
+    st.P[1:-1] = v[K2 * n:].reshape(st.P[1:-1].shape)
+
+
 def _unpack(v, st: PathString):
     """Interior images from the stepper's vector, each image's total mass kept exactly
     what the plain step gave it (the Anderson combination conserves it only up to the
@@ -344,7 +378,7 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
         method=sc.path.method, climbing=st.climbing, scene=sc.source,
         history={k: list(v) for k, v in hist.items()},
         stepper=None if stepper is None else stepper.state(),
-        step_scale=step_scale,
+        step_scale=step_scale, dt=float(sc.path.dt),
         climb_image=-1 if st.climb_prev is None else int(st.climb_prev),
         stabilize=su.engine.stabilize,
     )
@@ -504,10 +538,17 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         if np.isfinite(old.stabilize):
             su.engine.set_stabilize(old.stabilize)  # as the endpoint minimization left it
         f = old.step_scale  # the step the run was started with (automatic reduction)
+        if sc.path.dt == "auto" and np.isfinite(old.dt):  # the step the run found
+            from dataclasses import replace
+
+            sc = replace(sc, path=replace(sc.path, dt=old.dt / f))
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
         good = old
         _say(f"resuming {out} at iteration {it0}" + (" (endpoints relaxed)" if it0 == 0 else ""), quiet)
-    else:
+    if sc.path.dt == "auto":  # a fresh run (or a file of a version without "dt")
+        ctx["phase"] = "estimate of the stable step"
+        sc = resolve_dt(su, sc, quiet=False)
+    if not resume:
         ctx["phase"] = "endpoint relaxation"
         e = relax_endpoints(su, quiet, sc)
         f = e.pop("step_scale")
@@ -558,25 +599,25 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
                     ctx["message"] = (f"interrupted by {errors.signame(sig)} at iteration "
                                       f"{st.iteration}: checkpoint written to {out}; continue with --resume")
                     raise Interrupted(sig, ctx["message"])
-                M_prev, P_prev = st.M.copy(), st.P.copy()
+                x_prev = _pack(st.M, st.P)  # interior images (the endpoints never move)
                 if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
                         and hist["residual"][-1] < pa.climb_below):
                     st.climbing = True
                     best = np.inf  # the iteration map changes: the residual may jump up
                 step = st.step()
                 if stepper.name != "explicit":  # st holds G(x); the stepper picks the next x
-                    _unpack(stepper.next(_pack(M_prev, P_prev), _pack(st.M, st.P),
+                    _unpack(stepper.next(x_prev, _pack(st.M, st.P),
                                          key=(int(st.climbing), int(step.saddle))), st)
                 if ref is None:
                     ref = step.residual if step.residual > 0 else 1.0
                 rel = step.residual / ref
                 bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
                 if bad:
-                    st.M, st.P = M_prev, P_prev
+                    _restore(x_prev, st)
                     _write(out, good)
                     raise PathDiverged(
                         f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
-                        f"smallest mass {np.min(M_prev):.3e}): lower path.dt = {pa.dt}; "
+                        f"smallest mass {np.min(st.M):.3e}): lower path.dt = {pa.dt}; "
                         f"last good state (iteration {good.iteration}) kept in {out}")
                 best = min(best, rel)
                 barrier = float(step.H[step.saddle] - step.H[0])

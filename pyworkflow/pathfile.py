@@ -64,6 +64,8 @@ class PathState:
     # (pyworkflow.stepper.Anderson.state), so that --resume continues bit for bit
     step_scale: float = 1.0  # attribute "step_scale": the factor the driver applied to
     # path.dt and path.relax_dt (1, or 1/4^k after k unstable endpoint relaxations)
+    dt: float = float("nan")  # attribute "dt": the step the string iterated with (path.dt,
+    # or the step "auto" found, times step_scale)
     climb_image: int = -1  # attribute "climb_image": k*, the transition-state image of
     # the last iteration's update (-1: none yet); it keeps its place against a rival
     # within 1e-3 of the barrier (pyworkflow.string), so --resume needs it
@@ -115,6 +117,7 @@ def _write_file(tmp, st: PathState):
         f.attrs["method"] = st.method
         f.attrs["climbing"] = bool(st.climbing)
         f.attrs["step_scale"] = float(st.step_scale)
+        f.attrs["dt"] = float(st.dt)
         f.attrs["climb_image"] = int(st.climb_image)
         f.attrs["version"] = __version__
         if st.phase:
@@ -167,6 +170,7 @@ def read(path) -> PathState:
             method=str(a.get("method", "")),
             climbing=bool(a.get("climbing", False)),
             step_scale=float(a.get("step_scale", 1.0)),
+            dt=float(a.get("dt", np.nan)),
             climb_image=int(a.get("climb_image", -1)),
             stabilize=float(a.get("stabilize", np.nan)),
             scene=str(a["scene"]),

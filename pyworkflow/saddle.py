@@ -236,7 +236,11 @@ def downhill_from(setup, m, P=None, steps=600, dt=None, every=10, threshold=None
     scene's path.dt, like :func:`pyworkflow.endpoints.relax`) for ``steps`` steps from
     (m, P) (P = 0 if None).  Raises FloatingPointError on NaN or a non-positive mass."""
     fl = setup.flow
-    dt = setup.scene.path.dt if dt is None else float(dt)
+    if dt is None:
+        from .driver import resolve_dt
+
+        dt = resolve_dt(setup, setup.scene).path.dt
+    dt = float(dt)
     M = np.asarray(m, dtype=float)[None].copy()
     PP = (np.zeros((M.shape[1], setup.geometry.dim)) if P is None
           else np.asarray(P, dtype=float))[None].copy()

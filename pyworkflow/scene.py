@@ -166,7 +166,8 @@ class PathSettings:
     method: str = "simplified"  # "simplified" (full force, then reparametrize; measured
     # ~9 % fewer iterations, same barrier) or "projected" (normal component only)
     tangent: str = "upwind"  # "upwind" (by energy) or "centered"
-    dt: float = 0.05  # pseudo-time step (time units)
+    dt: float | str = "auto"  # pseudo-time step (time units); "auto": 0.9 x the explicit
+    # stability limit of the flow (pyworkflow.timestep: fastest modes and long sound waves)
     max_iter: int = 3000
     tol: float = 1e-3  # relative normal residual at convergence
     momentum_weight: float | str = "auto"  # lambda of |d rho|^2 + lambda |d m|^2
@@ -567,7 +568,7 @@ def validate(s: Scene) -> Scene:
     _choice(pa.method, "path.method", ("projected", "simplified"))
     _choice(pa.tangent, "path.tangent", ("upwind", "centered"))
     _choice(pa.force, "path.force", ("particle", "chemical"))
-    _num(pa.dt, "path.dt", positive=True)
+    _auto_or_num(pa.dt, "path.dt", positive=True)
     _int(pa.max_iter, "path.max_iter", minimum=1)
     _num(pa.tol, "path.tol", positive=True, below=1)
     _auto_or_num(pa.momentum_weight, "path.momentum_weight", positive=True)

@@ -102,28 +102,27 @@ class PathString:
         return tm / nrm[:, None], tP / nrm[:, None, None]
 
     def reparametrize(self, fixed=None):
-        """Equal arc length; ``fixed`` = index kept in place (climbing image)."""
+        """Equal arc length; ``fixed`` = index kept in place (climbing image).  Each
+        segment between cuts is interpolated from its own images only, so segments are
+        updated in place one after the other (no copy of the whole string)."""
         s = self.arclength()
         kind = self.s.reparam
         cuts = [0, self.K - 1] if fixed is None else [0, fixed, self.K - 1]
-        newM, newP = self.M.copy(), self.P.copy()
         for a, b in zip(cuts[:-1], cuts[1:]):
             if b - a < 2:
                 continue
             target = np.linspace(s[a], s[b], b - a + 1)[1:-1]
-            idx = np.arange(a, b + 1)
-            if kind == "cubic" and len(idx) >= 4:
-                cm = CubicSpline(s[idx], self.M[idx], axis=0)
-                cp = CubicSpline(s[idx], self.P[idx], axis=0)
-                newM[a + 1 : b] = cm(target)
-                newP[a + 1 : b] = cp(target)
+            if kind == "cubic" and b - a + 1 >= 4:
+                idx = np.arange(a, b + 1)
+                newM = CubicSpline(s[idx], self.M[idx], axis=0)(target)
+                newP = CubicSpline(s[idx], self.P[idx], axis=0)(target)
             else:
-                j = np.clip(np.searchsorted(s[idx], target) - 1, 0, len(idx) - 2)
-                t = (target - s[idx][j]) / (s[idx][j + 1] - s[idx][j])
-                newM[a + 1 : b] = (1 - t)[:, None] * self.M[idx][j] + t[:, None] * self.M[idx][j + 1]
-                newP[a + 1 : b] = ((1 - t)[:, None, None] * self.P[idx][j]
-                                   + t[:, None, None] * self.P[idx][j + 1])
-        self.M, self.P = newM, newP
+                j = a + np.clip(np.searchsorted(s[a : b + 1], target) - 1, 0, b - a - 1)
+                t = (target - s[j]) / (s[j + 1] - s[j])
+                newM = (1 - t)[:, None] * self.M[j] + t[:, None] * self.M[j + 1]
+                newP = (1 - t)[:, None, None] * self.P[j] + t[:, None, None] * self.P[j + 1]
+            self.M[a + 1 : b] = newM
+            self.P[a + 1 : b] = newP
 
     # -- one iteration ---------------------------------------------------------
     def energies(self, fr):

@@ -109,7 +109,7 @@ def test_ratio10_droplet_is_stationary_with_the_defaults():
     from pyworkflow import scene as S
 
     sc = S.load(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml"))
-    assert sc.path.dt == 0.05 and sc.path.relax_dt == "auto" and sc.path.tol == 1e-3  # defaults
+    assert sc.path.dt == "auto" and sc.path.relax_dt == "auto" and sc.path.tol == 1e-3  # defaults
     su = driver.setup(sc)
     try:
         g = su.geometry

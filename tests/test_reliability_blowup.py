@@ -229,9 +229,10 @@ def test_instability_of_the_discretization_is_not_blamed_on_the_step(tmp_path, c
     step (the accelerated default gets past the relaxation at dt/4, and the string then
     blows up at iteration 545 with exit 3 naming path.dt)."""
     sc = tmp_path / "r100.toml"
-    # the flow of 0.2 (particle force F^C, explicit relaxation of B): the defaults
-    # minimize B instead (next test)
-    sc.write_text(RATIO100 + 'force = "particle"\nrelax_stepper = "explicit"\n')
+    # the flow of 0.2 (particle force F^C, explicit relaxation of B) at 0.3's default
+    # step 0.05: the defaults minimize B instead (next test), and "auto" would take
+    # 0.00115, the sound-wave limit of this liquid (pyworkflow.timestep)
+    sc.write_text(RATIO100 + 'force = "particle"\nrelax_stepper = "explicit"\ndt = 0.05\n')
     out = tmp_path / "p.h5"
     rc = cli.main(["path", str(sc), "-o", str(out), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
@@ -267,19 +268,22 @@ def test_ratio100_droplet_is_a_minimum_once_the_penalty_is_raised(capsys):
     assert "ran away" in err and "retrying with" in err
 
 
-# the tiny scene with eta = 100 and the default steps (no dt, no relax_tol)
+# the tiny scene with eta = 100 and the default steps (no dt: "auto", no relax_tol)
 ETA100 = re.sub(r"(?m)^(dt|relax_tol) = .*\n", "", TINY_SCENE).replace("[3.0, 3.0]", "[100.0, 100.0]")
 
 
 def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
-    """eta = 100 at the default dt = 0.05: the endpoints are minima of F_h (no step), the
-    string's explicit limit (~ spacing^2/eta) is below dt, and it blows up at iteration
-    38 (measured); the driver warns, starts the string again from the same endpoints at
-    dt/4 and converges (231 iterations, barrier within 2 % of the eta = 3 scene's:
-    the barrier does not depend on eta, the string tolerance leaves ~1 %); the file
-    records step_scale = 0.25.  Without the restart: exit 3 naming path.dt."""
+    """eta = 100 at 0.3's default dt = 0.05: the endpoints are minima of F_h (no step),
+    the string's explicit limit (~ spacing^2/eta) is below dt, and it blows up at
+    iteration 38 (measured); the driver warns, starts the string again from the same
+    endpoints at dt/4 and converges (231 iterations, barrier within 2 % of the eta = 3
+    scene's: the barrier does not depend on eta, the string tolerance leaves ~1 %); the
+    file records step_scale = 0.25.  Without the restart: exit 3 naming path.dt.
+    With path.dt = "auto" (the default now) the same scene takes the stable step at once
+    (0.0034: 0.9 x 2/|lambda|_max of its friction modes; 288 iterations, measured): no
+    restart (step_scale 1), the same barrier."""
     sc = tmp_path / "eta100.toml"
-    sc.write_text(ETA100)
+    sc.write_text(ETA100 + "dt = 0.05\n")
     out = tmp_path / "p.h5"
     rc, last = run_cli(["path", sc, "-o", out], capsys)
     assert rc == 0, last
@@ -288,6 +292,9 @@ def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
     base = driver.run_path(S.parse(ETA100.replace("[100.0, 100.0]", "[3.0, 3.0]")),
                            str(tmp_path / "b.h5"), quiet=True)
     assert base.step_scale == 1.0 and abs(st.barrier / base.barrier - 1) < 0.02
+    auto = driver.run_path(S.parse(ETA100), str(tmp_path / "a.h5"), quiet=True)
+    assert auto.converged and auto.step_scale == 1.0 and auto.dt < 0.05 / 4
+    assert abs(auto.barrier / base.barrier - 1) < 0.02
 
 
 def test_minimization_that_leaves_the_droplet_falls_back_to_the_flow(capsys):

@@ -51,10 +51,10 @@ def main(argv, capsys):
     ("images = 20", "images = 20.0", "path.images", "write 20"),
     ("dimension = 2", "dimension = 2.0", "dimension", "write 2"),
     ('lattice = "square"', 'lattice = "square"\nquadrature = 2.0', "particles.quadrature", "write 2"),
-    ("dt = 0.1", "dt = 0.1\nmax_iter = 3000.0", "path.max_iter", "write 3000"),
-    ("dt = 0.1", "dt = 0.1\ncheckpoint_every = 1.5", "path.checkpoint_every", "integer"),
-    ("dt = 0.1", "dt = 0.1\n[dynamics]\nsteps = 1e3", "dynamics.steps", "write 1000"),
-    ("dt = 0.1", "dt = 0.1\n[shear]\nc = 0.05\nnx = 2.0\neps1 = 1.5\neps2 = 1.0", "shear.nx", "write 2"),
+    ("images = 20", "images = 20\nmax_iter = 3000.0", "path.max_iter", "write 3000"),
+    ("images = 20", "images = 20\ncheckpoint_every = 1.5", "path.checkpoint_every", "integer"),
+    ("images = 20", "images = 20\n[dynamics]\nsteps = 1e3", "dynamics.steps", "write 1000"),
+    ("images = 20", "images = 20\n[shear]\nc = 0.05\nnx = 2.0\neps1 = 1.5\neps2 = 1.0", "shear.nx", "write 2"),
 ])
 def test_integer_keys_refuse_floats(old, new, key, write):
     with pytest.raises(S.SceneError, match=re.escape(f"'{key}' must be an integer")) as e:
@@ -66,8 +66,8 @@ def test_integer_keys_refuse_floats(old, new, key, write):
 def test_booleans_are_booleans(value):
     """`climb = "false"` was read as true; now anything but a TOML boolean is refused."""
     with pytest.raises(S.SceneError, match=re.escape("'path.climb' must be true or false")):
-        S.parse(edit("dt = 0.1", f"dt = 0.1\nclimb = {value}"))
-    assert S.parse(edit("dt = 0.1", "dt = 0.1\nclimb = false")).path.climb is False
+        S.parse(edit("images = 20", f"images = 20\nclimb = {value}"))
+    assert S.parse(edit("images = 20", "images = 20\nclimb = false")).path.climb is False
 
 
 def _every_key():
@@ -106,9 +106,9 @@ def test_physics_of_the_path_is_checked():
     refused(edit("rho_mean = 1.23", "rho_mean = 2.7"), "fluid.rho_mean", "above the spinodal")
     refused(edit("rho_mean = 1.23", "rho_mean = 1.12"), "fluid.rho_mean", "no droplet is stable")
     refused(edit("box = [20.0, 20.0]", "box = [12.0, 12.0]"), "fluid.rho_mean", "interface")
-    refused(edit("dt = 0.1", "dt = 0.1\ndroplet_radius = 0.8"), "path.droplet_radius",
+    refused(edit("images = 20", "images = 20\ndroplet_radius = 0.8"), "path.droplet_radius",
             "critical radius")
-    refused(edit("dt = 0.1", "dt = 0.1\ndroplet_radius = 9.0"), "path.droplet_radius", "does not fit")
+    refused(edit("images = 20", "images = 20\ndroplet_radius = 9.0"), "path.droplet_radius", "does not fit")
 
 
 @pytest.mark.parametrize("old,new,key,what", [
@@ -116,8 +116,8 @@ def test_physics_of_the_path_is_checked():
     ("sigma = 0.6 ", "sigma = 0.3 ", "particles.sigma", "kernel sum"),  # 0.6 x spacing: 12 %
     ("sigma = 0.6 ", "sigma = 0.6\ncutoff = 1.0 ", "particles.cutoff", "below 2 sigma"),
     ("box = [20.0, 20.0]", "box = [20.3, 20.0]", "box[0]", "not a multiple"),
-    ("dt = 0.1", "dt = 0.1\n[dynamics]\nseed = 1099511627776", "dynamics.seed", "<="),
-    ("dt = 0.1", "dt = 0.1\ntol = 1.5", "path.tol", "< 1"),
+    ("images = 20", "images = 20\n[dynamics]\nseed = 1099511627776", "dynamics.seed", "<="),
+    ("images = 20", "images = 20\ntol = 1.5", "path.tol", "< 1"),
 ])
 def test_discretization_is_checked(old, new, key, what):
     with pytest.raises(S.SceneError, match=re.escape(f"'{key}'")) as e:
