@@ -181,7 +181,7 @@ template <int D> void chemical_force(PW_CHEM_ARGS)
 extern "C" {
 
 // layout version of the functions below (pyworkflow.native checks it)
-int pw_rates_version() { return 4; }
+int pw_rates_version() { return 5; }
 
 // the instruction set used: 1 AVX2/FMA, 0 the baseline; force = 0 or 1 selects it (1
 // only where the CPU has it; for the tests of both builds), -1 only asks
@@ -197,6 +197,27 @@ int pw_rates_isa(int force)
 
 // the caller pads the images to a multiple of this (inputs and outputs)
 int pw_rates_width() { return W; }
+
+// the blocked layout of K images of per-particle values, from any strided layout: src
+// element (image i, particle k, component a) at src[i s_img + k s_atom + a s_comp];
+// dst (Kp/W, n, W) for d = 0 (one value per particle) or (Kp/W, n, d, W), the images
+// K .. Kp-1 set to fill.  Returns 1 if Kp is not a multiple of W or Kp < K.
+int pw_block(const double *src, int64_t K, int64_t n, int d, int64_t s_img, int64_t s_atom,
+             int64_t s_comp, int64_t Kp, double fill, double *dst)
+{
+  if (Kp % W || Kp < K || d < 0) return 1;
+  const int dd = d ? d : 1;
+  for (int64_t c = 0; c < Kp / W; ++c)
+    for (int64_t k = 0; k < n; ++k)
+      for (int a = 0; a < dd; ++a) {
+        double *o = dst + ((c * n + k) * dd + a) * W;
+        for (int i = 0; i < W; ++i) {
+          const int64_t img = c * W + i;
+          o[i] = img < K ? src[img * s_img + k * s_atom + a * s_comp] : fill;
+        }
+      }
+  return 0;
+}
 
 // returns 0, or 1 for an unsupported dimension or a K that is not a multiple of W
 int pw_rate_parts(int d, int64_t n, int64_t K, const int64_t *indptr, const int32_t *indices,

@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 LIBRARY = "libpwrates.so"
-VERSION = 4
+VERSION = 5
 
 _dp = ctypes.POINTER(ctypes.c_double)
 
@@ -45,6 +45,8 @@ def library():
                                   _dp, _dp, _dp, _dp, _dp, _dp, _dp]
     lib.pw_rates_width.restype = ctypes.c_int
     lib.pw_rates_isa.argtypes = [ctypes.c_int]
+    lib.pw_block.argtypes = [_dp, ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_int64,
+                             ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_double, _dp]
     lib.pw_chemical_force.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
                                       _dp, _dp, _dp]
     return lib
@@ -109,13 +111,20 @@ class RateKernels:
     def blocked(self, X, Kp, fill=0.0):
         """Image-major (K, N) -> (Kp/W, N, W), or (K, N, d) -> (Kp/W, N, d, W): the layout
         of the kernels (blocks of W images, images innermost), padded with ``fill`` to
-        Kp images (Kp a multiple of W)."""
-        K, W = X.shape[0], self.width
-        out = np.full((Kp,) + X.shape[1:], fill)
-        out[:K] = X
-        out = out.reshape((Kp // W, W) + X.shape[1:])
-        axes = (0, 2, 1) if X.ndim == 2 else (0, 2, 3, 1)
-        return np.ascontiguousarray(out.transpose(axes))
+        Kp images (Kp a multiple of W).  Any strides (views of the engine's atom-major
+        buffers included): one pass in C."""
+        if X.dtype != np.float64:
+            X = X.astype(np.float64)
+        if any(st % 8 for st in X.strides):
+            X = np.ascontiguousarray(X)
+        K, n = X.shape[:2]
+        d = 0 if X.ndim == 2 else X.shape[2]
+        s = [st // 8 for st in X.strides] + [0]
+        out = np.empty((Kp // self.width, n) + ((d,) if d else ()) + (self.width,))
+        if self.lib.pw_block(_ptr(X), K, n, d, s[0], s[1], s[2] if d else 0, Kp, float(fill),
+                             _ptr(out)):
+            raise ValueError(f"pw_block: {Kp} images is not a multiple of {self.width} >= {K}")
+        return out
 
     def rate_parts(self, Ma, Pa, FCa, FFa, K):
         """Blocked inputs (:meth:`blocked`): M (Kp/W, N, W) (padding 1), P, F^C, F^f
