@@ -612,7 +612,10 @@ def main():
           "droplet-2d-small sweeps of section 2 and its `refine` row of section 3 were re-run with it; the rest of sections 1-3 "
           "and 5-7 are the earlier measurements (the continuum values do "
           "not depend on the method; the penalty moves the discrete barriers by +0.3 % to "
-          "+0.6 % on the shipped scenes).\n"]
+          "+0.6 % on the shipped scenes).  Version 0.4 takes the pseudo-time step from the "
+          "flow's stability limit (path.dt = \"auto\", README \"Automatic step\"): section 4's "
+          "cases base, w4, w8, eta30, eta100, ratio10, ratio100, s0.9 and rc2 were re-run with it "
+          "(the others are 0.3's, at its default step 0.05).\n"]
     summary_section(md)
     continuum_section(md)
     error_runtime_section(md, plt)

@@ -538,14 +538,14 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         if np.isfinite(old.stabilize):
             su.engine.set_stabilize(old.stabilize)  # as the endpoint minimization left it
         f = old.step_scale  # the step the run was started with (automatic reduction)
-        if sc.path.dt == "auto" and np.isfinite(old.dt):  # the step the run found
-            from dataclasses import replace
+        if sc.path.dt == "auto":  # the step the run found, or a file of 0.3 or earlier
+            from dataclasses import replace  # (no attribute "dt"): their default, 0.05
 
-            sc = replace(sc, path=replace(sc.path, dt=old.dt / f))
+            sc = replace(sc, path=replace(sc.path, dt=old.dt / f if np.isfinite(old.dt) else 0.05))
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
         good = old
         _say(f"resuming {out} at iteration {it0}" + (" (endpoints relaxed)" if it0 == 0 else ""), quiet)
-    if sc.path.dt == "auto":  # a fresh run (or a file of a version without "dt")
+    if sc.path.dt == "auto":  # a fresh run
         ctx["phase"] = "estimate of the stable step"
         sc = resolve_dt(su, sc, quiet=False)
     if not resume:
