@@ -21,13 +21,15 @@ decaying mode.  Two kinds of modes set that limit, and a scene may have either:
   rho_l.  These modes are the eigenvalues of I + dt J closest to the unit circle, which
   no eigenvalue solver separates cheaply: the continuum value is exact in that limit.
 
-The step is the smaller of ``SAFETY`` x the fast limit and ``SAFETY_WAVE`` x the wave
-limit.  Measured: main scene 0.9 x 2/16.07 = 0.112 (fast modes; the string converges
-in 115 iterations, at 0.15 it stalls at a residual of 1e-3, at 0.3 it blows up);
-droplet-2d-ratio10 (waves, 0.0741 in its liquid): the string stalls at 0.9 x (0.0667),
-converges at 0.81 x and 0.74 x (0.06, 0.055), hence 0.75 (0.0556); shear-2d (eta = 1,
-0.0556): 0.0417 (the scene used to set 0.05 by hand).  The start vector is fixed, so
-every MPI rank and every run get the same step.
+The step is ``SAFETY`` x the fast limit or ``SAFETY_WAVE`` x the wave limit, whichever
+is smaller, both 0.75.  Measured: main scene (fast limit 2/16.07 = 0.1245): the string
+converges in 119 iterations at 0.75 x (0.093), 115 at 0.9 x, 132 at 0.8 x (0.1), stalls
+at a residual of 1e-3 at 1.2 x (0.15), blows up at 2.4 x; droplet-2d (75 x 75, the same
+fluid, 0.1251) stalled at residual 0.09 for 1,400 iterations at 0.9 x (0.1125), while
+0.3's 0.1 (0.8 x) converged; droplet-2d-ratio10 (waves, 0.0741 in its liquid): stalls at
+0.9 x (0.0667), converges at 0.81 x and 0.74 x (0.06, 0.055); shear-2d (eta = 1, 0.0556):
+0.0417 (the scene used to set 0.05 by hand).  The start vector is fixed, so every MPI
+rank and every run get the same step.
 """
 
 from __future__ import annotations
@@ -36,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SAFETY = 0.9  # fraction of the fast-mode limit
-SAFETY_WAVE = 0.75  # fraction of the sound-wave limit (see the module docstring)
+SAFETY = 0.75  # fraction of the fast-mode limit (see the module docstring)
+SAFETY_WAVE = 0.75  # fraction of the sound-wave limit
 
 
 @dataclass

@@ -280,7 +280,7 @@ def test_string_blowup_restarts_at_a_smaller_step(tmp_path, capsys):
     scene's: the barrier does not depend on eta, the string tolerance leaves ~1 %); the
     file records step_scale = 0.25.  Without the restart: exit 3 naming path.dt.
     With path.dt = "auto" (the default now) the same scene takes the stable step at once
-    (0.0034: 0.9 x 2/|lambda|_max of its friction modes; 288 iterations, measured): no
+    (0.0028: 0.75 x 2/|lambda|_max of its friction modes; 270 iterations, measured): no
     restart (step_scale 1), the same barrier."""
     sc = tmp_path / "eta100.toml"
     sc.write_text(ETA100 + "dt = 0.05\n")
