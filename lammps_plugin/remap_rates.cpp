@@ -18,8 +18,9 @@
 // (a cache line in 2D) and the innermost operations are vectors over those W images;
 // each block of images is one sweep over the operators (its working set stays in the
 // L1 cache).  The rates come out image-major, (K, n) and (K, n, d), as the string holds
-// its images.  Each image's sums are done in
-// the same order whatever K is, so splitting the images over MPI ranks changes nothing.
+// its images.  Each image's sums are done in the same order whatever K is, so splitting
+// the images over MPI ranks changes nothing (the 2-rank path file is the serial one bit
+// for bit, tests/test_mpi_path.py).
 
 #include <algorithm>
 #include <cstdint>

@@ -101,8 +101,7 @@ class RateKernels:
         self.indptr_t = pt.indptr.astype(np.int64)
         self.indices_t = pt.indices.astype(np.int32)
         self.vals_t = np.ascontiguousarray(_on_pattern(pt, [Q.T for Q in g.Q]))  # (nnz, d)
-
-        self.width = int(self.lib.pw_rates_width())
+        self.width = int(self.lib.pw_rates_width())  # W: images per block
 
     def padded(self, K: int) -> int:
         """K rounded up to the kernels' width (images are processed W at a time)."""
