@@ -166,7 +166,7 @@ class PathSettings:
     method: str = "simplified"  # "simplified" (full force, then reparametrize; measured
     # ~9 % fewer iterations, same barrier) or "projected" (normal component only)
     tangent: str = "upwind"  # "upwind" (by energy) or "centered"
-    dt: float | str = "auto"  # pseudo-time step (time units); "auto": 0.9 x the explicit
+    dt: float | str = "auto"  # pseudo-time step (time units); "auto": 0.75 x the explicit
     # stability limit of the flow (pyworkflow.timestep: fastest modes and long sound waves)
     max_iter: int = 3000
     tol: float = 1e-3  # relative normal residual at convergence
