@@ -182,7 +182,7 @@ template <int D> void chemical_force(PW_CHEM_ARGS)
 extern "C" {
 
 // layout version of the functions below (pyworkflow.native checks it)
-int pw_rates_version() { return 5; }
+int pw_rates_version() { return 6; }
 
 // the instruction set used: 1 AVX2/FMA, 0 the baseline; force = 0 or 1 selects it (1
 // only where the CPU has it; for the tests of both builds), -1 only asks
@@ -218,6 +218,26 @@ int pw_block(const double *src, int64_t K, int64_t n, int d, int64_t s_img, int6
         }
       }
   return 0;
+}
+
+// a strided 3D copy, dst[i,j,a] = src[i,j,a] / div[i,j] (div may be null: no division),
+// for the engine's transfers to and from the LAMMPS per-atom columns (numpy's copies of
+// rows of 2 or 3 doubles at a stride are 3-4x slower, measured)
+void pw_copy3(const double *src, int64_t n0, int64_t n1, int64_t n2, int64_t s0, int64_t s1,
+              int64_t s2, double *dst, int64_t d0, int64_t d1, int64_t d2, const double *div,
+              int64_t v0, int64_t v1)
+{
+  for (int64_t i = 0; i < n0; ++i)
+    for (int64_t j = 0; j < n1; ++j) {
+      const double *x = src + i * s0 + j * s1;
+      double *y = dst + i * d0 + j * d1;
+      if (div) {    // a true division, as numpy's P / m (the per-image engine's): same bits
+        const double m = div[i * v0 + j * v1];
+        for (int64_t a = 0; a < n2; ++a) y[a * d2] = x[a * s2] / m;
+      } else {
+        for (int64_t a = 0; a < n2; ++a) y[a * d2] = x[a * s2];
+      }
+    }
 }
 
 // returns 0, or 1 for an unsupported dimension or a K that is not a multiple of W

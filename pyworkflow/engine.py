@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lmpsession import PairSettings, ParticleSystem
+from .native import copy3
 
 SHEAR_FIX = "sphk_shear"
 
@@ -329,14 +330,16 @@ class MultiImageEngine(FixedEngine):
             c = hi - lo
             Mc = np.asarray(M[lo:hi])
             self._mimg[:, :c] = Mc.T
-            self._vimg[:, :c, :d] = np.transpose(np.asarray(P[lo:hi]) / Mc[:, :, None], (1, 0, 2))
+            # v = P/m into the (n, K, 3) columns, and F^C, -R v out of them: strided copies
+            # in C (pyworkflow.native.copy3; numpy's are 3-4x slower on rows of 2-3 doubles)
+            copy3(self._vimg[:, :c, :d], np.asarray(P[lo:hi], dtype=float).transpose(1, 0, 2), Mc.T)
             self._nactive[0] = float(c)
             t = time.perf_counter()
             self.sys.lmp.command("run 1 pre no post no")
             self.lammps_time += time.perf_counter() - t
             self.calls += c
-            fc_a[:, lo:hi] = self._fcimg[:, :c, :d]
-            ff_a[:, lo:hi] = self._ffimg[:, :c, :d]
+            copy3(fc_a[:, lo:hi], self._fcimg[:, :c, :d])
+            copy3(ff_a[:, lo:hi], self._ffimg[:, :c, :d])
             out.free_energy[lo:hi] = [self._eimage[k] for k in range(c)]
             if want_mu:
                 out.mu[lo:hi] = self._muimg[:, :c].T

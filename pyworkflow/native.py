@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 LIBRARY = "libpwrates.so"
-VERSION = 5
+VERSION = 6
 
 _dp = ctypes.POINTER(ctypes.c_double)
 
@@ -45,6 +45,9 @@ def library():
                                   _dp, _dp, _dp, _dp, _dp, _dp, _dp]
     lib.pw_rates_width.restype = ctypes.c_int
     lib.pw_rates_isa.argtypes = [ctypes.c_int]
+    n = ctypes.c_int64
+    lib.pw_copy3.argtypes = [_dp, n, n, n, n, n, n, _dp, n, n, n, _dp, n, n]
+    lib.pw_copy3.restype = None
     lib.pw_block.argtypes = [_dp, ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_int64,
                              ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_double, _dp]
     lib.pw_chemical_force.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
@@ -58,6 +61,21 @@ def isa(force: int | None = None) -> str:
     both)."""
     code = -1 if force is None else int(force == "avx2")
     return "avx2" if library().pw_rates_isa(code) else "baseline"
+
+
+def copy3(dst, src, div=None):
+    """dst[...] = src (/ div[..., None]) for 3D float64 arrays (views with any strides;
+    ``div`` 2D, broadcast over the last axis), in C; numpy where the library is missing.
+    Exactly numpy's result (a true division)."""
+    lib = library()
+    if (lib is None or dst.dtype != np.float64 or src.dtype != np.float64 or dst.shape != src.shape
+            or (div is not None and (div.dtype != np.float64 or div.shape != src.shape[:2]))):
+        dst[...] = src if div is None else src / div[..., None]
+        return
+    ss, ds = [st // 8 for st in src.strides], [st // 8 for st in dst.strides]
+    vs = [0, 0] if div is None else [st // 8 for st in div.strides]
+    lib.pw_copy3(_ptr(src), *src.shape, *ss, _ptr(dst), *ds,
+                 None if div is None else _ptr(div), *vs)
 
 
 def _ptr(a, kind=_dp):
