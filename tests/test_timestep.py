@@ -85,7 +85,7 @@ def test_fast_limit_separates_stable_from_unstable_steps(tiny):
     assert below < 1.0, below
 
 
-def test_driver_uses_states_and_resumes_the_auto_step(tiny, tmp_path, capsys):
+def test_driver_says_stores_and_resumes_the_auto_step(tiny, tmp_path, capsys):
     sc, su = tiny
     out = tmp_path / "p.h5"
     st = driver.run_path(sc, str(out), quiet=True, max_iter=15, su=su)
