@@ -82,8 +82,7 @@ def fastest_rate(flow, m, P, k: int = 4, tol: float = 5e-2, seed: int = 12345):
 
     def rate(x):
         mm, PP = x[:n][None], x[n:].reshape(1, n, d)
-        fr = flow.forces(mm, PP)
-        bm, bP = flow.combine(*flow.rate_parts(mm, PP, fr), [1.0])
+        bm, bP = flow.rates(mm, PP, flow.forces(mm, PP), [1.0])
         count[0] += 1
         return np.concatenate([bm.ravel(), bP.ravel()])
 

@@ -23,16 +23,9 @@ from pyworkflow import scene as S
 from pyworkflow.string import linear_string
 
 from conftest import TINY_SCENE
+from test_dynamics import SHEAR  # the [shear] table of the shipped shear scene
 
 TOL = 1e-12
-
-SHEAR = """
-[shear]
-c = 0.05
-nx = 2
-eps1 = 1.5
-eps2 = 1.0
-"""
 
 TINY_3D = (TINY_SCENE.replace("dimension = 2", "dimension = 3")
            .replace("box = [10.0, 10.0]", "box = [5.0, 5.0, 5.0]")

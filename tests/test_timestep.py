@@ -53,7 +53,7 @@ def _linear_growth(su, m0, P0, dt, steps, seed=0):
 
     def rate(x):
         m, P = x[:n][None], x[n:].reshape(1, n, d)
-        bm, bP = fl.combine(*fl.rate_parts(m, P, fl.forces(m, P)), [1.0])
+        bm, bP = fl.rates(m, P, fl.forces(m, P), [1.0])
         return np.concatenate([bm.ravel(), bP.ravel()])
 
     x0 = np.concatenate([m0, P0.ravel()])
