@@ -56,9 +56,11 @@ def scene_text(box=None, images=None, **path):
     return text
 
 
-def iteration_time(sc, iters=10):
+def iteration_time(sc, iters=10, stepper=False):
     """(wall per iteration, LAMMPS per iteration) of the string iteration on a linear
-    string between the unrelaxed endpoints of ``sc`` (s)."""
+    string between the unrelaxed endpoints of ``sc`` (s): the step G(x) alone, or with
+    ``stepper`` the whole iteration of a run (:func:`pyworkflow.driver.advance`, the
+    scene's stepper, timed once its history is full)."""
     from pyworkflow import endpoints
 
     su = driver.setup(sc)
@@ -69,12 +71,19 @@ def iteration_time(sc, iters=10):
         M, P = linear_string(mA, PA, mB, PB, sc.path.images)
         fe = su.flow.forces(M[[0, -1]], P[[0, -1]]).free_energy
         st = PathString(su.flow, M, P, sc.path, *fe)
-        st.step()
+        if stepper:
+            sp = driver.make_path_stepper(su, sc, st)
+            for _ in range(sc.path.anderson_memory + 2):  # a full history
+                driver.advance(st, sp)
+            it = lambda: driver.advance(st, sp)  # noqa: E731
+        else:
+            it = st.step
+        it()
         best_w, best_l = np.inf, np.inf
         for _ in range(3):
             l0, t0 = su.engine.lammps_time, time.perf_counter()
             for _ in range(iters):
-                st.step()
+                it()
             best_w = min(best_w, (time.perf_counter() - t0) / iters)
             best_l = min(best_l, (su.engine.lammps_time - l0) / iters)
         return best_w, best_l
@@ -140,8 +149,9 @@ def table_ranks():
     print("Table 3. 1 against 2 MPI ranks, main-job scene, one string iteration")
     mpirun = Path(sys.executable).parent / "mpirun"
     code = ("import sys; sys.path.insert(0, %r); from analysis.bench_path import iteration_time, scene_text; "
-            "from pyworkflow import scene as S, parallel; w, l = iteration_time(S.parse(scene_text()), 20); "
-            "c = parallel.world(); print('RES', c.size, w, l) if c.root else None") % str(ROOT)
+            "from pyworkflow import scene as S, parallel; sc = S.parse(scene_text()); "
+            "w, l = iteration_time(sc, 20); ws, ls = iteration_time(sc, 20, stepper=True); "
+            "c = parallel.world(); print('RES', c.size, w, l, ws, ls) if c.root else None") % str(ROOT)
     out = {}
     for np_ in (1, 2):
         cmd = [sys.executable, "-c", code] if np_ == 1 else [str(mpirun), "-np", "2", sys.executable, "-c", code]
@@ -150,11 +160,13 @@ def table_ranks():
         if not line:
             print(f"  {np_} rank(s): failed: {r.stderr[-500:]}")
             return out
-        _, size, w, lam = line[0].split()
-        out[np_] = float(w)
-        print(f"  {np_} rank(s): {float(w) * 1e3:.2f} ms per iteration (LAMMPS on rank 0 {float(lam) * 1e3:.2f} ms)")
+        _, size, w, lam, ws, ls = line[0].split()
+        out[np_] = (float(w), float(ws))
+        print(f"  {np_} rank(s): step {float(w) * 1e3:.2f} ms (LAMMPS on rank 0 {float(lam) * 1e3:.2f} ms); "
+              f"whole iteration with the Anderson stepper {float(ws) * 1e3:.2f} ms", flush=True)
     if 1 in out and 2 in out:
-        print(f"  speed-up on 2 ranks: {out[1] / out[2]:.2f}x")
+        print(f"  speed-up on 2 ranks: step {out[1][0] / out[2][0]:.2f}x, whole iteration "
+              f"{out[1][1] / out[2][1]:.2f}x (goal >= 1.8x)")
     return out
 
 

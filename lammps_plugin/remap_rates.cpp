@@ -182,7 +182,7 @@ template <int D> void chemical_force(PW_CHEM_ARGS)
 extern "C" {
 
 // layout version of the functions below (pyworkflow.native checks it)
-int pw_rates_version() { return 6; }
+int pw_rates_version() { return 7; }
 
 // the instruction set used: 1 AVX2/FMA, 0 the baseline; force = 0 or 1 selects it (1
 // only where the CPU has it; for the tests of both builds), -1 only asks
@@ -265,6 +265,132 @@ int pw_chemical_force(int d, int64_t n, int64_t K, const int64_t *indptr, const 
     default: chemical_force<3>(n, K, indptr, indices, vals, M, mu, F);
   }
   return 0;
+}
+
+// ---------------------------------------------------------------------------------
+// Reductions of the string method per image, in a fixed order: each image's sum runs
+// over its own entries with four interleaved partial sums, combined as (s0 + s1) +
+// (s2 + s3), then the tail, whatever the image's place in the array or its alignment.
+// So an image's value is the same bits whether the array holds all images (serial) or
+// a block of them (one MPI rank's share), which BLAS does not promise (measured: its
+// matrix-vector products change the last bit with a row's position).  Baseline build
+// only (no target clones), the same code on every rank, and no contraction into fused
+// multiply-adds (which a -march build could apply to a loop's body and not its tail).
+#define PW_EXACT __attribute__((optimize("fp-contract=off")))
+
+namespace {
+PW_EXACT inline double dot3(const double *a, const double *b, const double *w, int64_t n)
+{
+  double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+  int64_t j = 0;
+  for (; j + 4 <= n; j += 4) {
+    s0 += a[j] * b[j] * w[j];
+    s1 += a[j + 1] * b[j + 1] * w[j + 1];
+    s2 += a[j + 2] * b[j + 2] * w[j + 2];
+    s3 += a[j + 3] * b[j + 3] * w[j + 3];
+  }
+  double s = (s0 + s1) + (s2 + s3);
+  for (; j < n; ++j) s += a[j] * b[j] * w[j];
+  return s;
+}
+
+// sum_j h_j u_j and sum_j h_j v_j in one pass over h
+PW_EXACT inline void dot2(const double *h, const double *u, const double *v, int64_t n, double *su,
+                 double *sv)
+{
+  double a0 = 0, a1 = 0, a2 = 0, a3 = 0, b0 = 0, b1 = 0, b2 = 0, b3 = 0;
+  int64_t j = 0;
+  for (; j + 4 <= n; j += 4) {
+    a0 += h[j] * u[j];
+    a1 += h[j + 1] * u[j + 1];
+    a2 += h[j + 2] * u[j + 2];
+    a3 += h[j + 3] * u[j + 3];
+    b0 += h[j] * v[j];
+    b1 += h[j + 1] * v[j + 1];
+    b2 += h[j + 2] * v[j + 2];
+    b3 += h[j + 3] * v[j + 3];
+  }
+  double a = (a0 + a1) + (a2 + a3), b = (b0 + b1) + (b2 + b3);
+  for (; j < n; ++j) {
+    a += h[j] * u[j];
+    b += h[j] * v[j];
+  }
+  *su = a;
+  *sv = b;
+}
+}    // namespace
+
+// out[k] = sum_j a[k lda + j] b[k ldb + j] w[j], j < n, for the K images k
+PW_EXACT void pw_wdot(int64_t K, int64_t n, const double *a, int64_t lda, const double *b, int64_t ldb,
+             const double *w, double *out)
+{
+  for (int64_t k = 0; k < K; ++k) out[k] = dot3(a + k * lda, b + k * ldb, w, n);
+}
+
+// the kinetic energy sum_j |P_kj|^2 / (2 M_kj) of K images, M (K, n), P (K, n, d)
+PW_EXACT void pw_kinetic(int64_t K, int64_t n, int d, const double *M, const double *P, double *out)
+{
+  for (int64_t k = 0; k < K; ++k) {
+    const double *m = M + k * n, *p = P + k * n * d;
+    double s0 = 0, s1 = 0;
+    int64_t j = 0;
+    for (; j + 2 <= n; j += 2) {
+      double q0 = 0, q1 = 0;
+      for (int a = 0; a < d; ++a) {
+        q0 += p[j * d + a] * p[j * d + a];
+        q1 += p[(j + 1) * d + a] * p[(j + 1) * d + a];
+      }
+      s0 += q0 / m[j];
+      s1 += q1 / m[j + 1];
+    }
+    double s = s0 + s1;
+    for (; j < n; ++j) {
+      double q = 0;
+      for (int a = 0; a < d; ++a) q += p[j * d + a] * p[j * d + a];
+      s += q / m[j];
+    }
+    out[k] = 0.5 * s;
+  }
+}
+
+// Anderson's history against two vectors, per image.  A vector of the string's
+// stepper holds K images as [masses (K, n) | momenta (K, nd)]; for each of the m rows
+// of H (row r at H + r ldh, the same layout) and each image k, out[(r K + k) 2 + c] =
+// <H_r, V_c> over image k's entries (its masses, then its momenta), V_0 = u, V_1 = v.
+PW_EXACT void pw_hdots(int64_t m, const double *H, int64_t ldh, int64_t K, int64_t n, int64_t nd,
+              const double *u, const double *v, double *out)
+{
+  for (int64_t r = 0; r < m; ++r) {
+    const double *h = H + r * ldh;
+    for (int64_t k = 0; k < K; ++k) {
+      double mu, mv, pu, pv;
+      dot2(h + k * n, u + k * n, v + k * n, n, &mu, &mv);
+      const int64_t o = K * n + k * nd;
+      dot2(h + o, u + o, v + o, nd, &pu, &pv);
+      out[(r * K + k) * 2] = mu + pu;
+      out[(r * K + k) * 2 + 1] = mv + pv;
+    }
+  }
+}
+
+// out[j] = g[j] - sum_{r < m} gamma[r] H[r ldh + j], j < L, the rows summed in order
+// (an entry's value does not depend on j or L); chunks of entries keep the partial
+// sums in cache
+PW_EXACT void pw_hcomb(int64_t m, const double *H, int64_t ldh, const double *gamma, const double *g,
+              int64_t L, double *out)
+{
+  constexpr int64_t C = 512;
+  double acc[C];
+  for (int64_t j0 = 0; j0 < L; j0 += C) {
+    const int64_t c = L - j0 < C ? L - j0 : C;
+    for (int64_t j = 0; j < c; ++j) acc[j] = 0.0;
+    for (int64_t r = 0; r < m; ++r) {
+      const double *h = H + r * ldh + j0;
+      const double gr = gamma[r];
+      for (int64_t j = 0; j < c; ++j) acc[j] += gr * h[j];
+    }
+    for (int64_t j = 0; j < c; ++j) out[j0 + j] = g[j0 + j] - acc[j];
+  }
 }
 
 }    // extern "C"

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import endpoints, errors, parallel, pathfile, progress, resources
+from . import endpoints, errors, native, parallel, pathfile, progress, resources
 from .engine import FixedEngine, make_engine
 from .flow import Flow
 from .remap import Geometry
@@ -331,41 +331,69 @@ def make_relax_stepper(flow: Flow, sc: Scene):
     return make_stepper(sc.path, w, positive=slice(0, n), kind=kind)
 
 
-def make_path_stepper(su: Setup, sc: Scene):
+def make_path_stepper(su: Setup, sc: Scene, st: PathString):
     """The stepper of the string (:func:`pyworkflow.stepper.make_stepper`), in the
-    string's metric over the interior images (masses must stay positive)."""
-    K, n, d = sc.path.images - 2, su.geometry.n, su.geometry.dim
+    string's metric over this process's block of interior images (``st.own``; all of
+    them when serial; masses must stay positive)."""
+    lo, hi = st.own
+    K, n, d = hi - lo, su.geometry.n, su.geometry.dim
     w = su.flow.w
     weights = np.concatenate([np.tile(w, K), su.flow.lam * np.tile(np.repeat(w, d), K)])
-    return make_stepper(sc.path, weights, positive=slice(0, K * n), kind=kind_of(sc))
+    return make_stepper(sc.path, weights, positive=slice(0, K * n), kind=kind_of(sc),
+                        layout=(K, n, n * d), ctx=st.ctx, images=sc.path.images - 2)
 
 
-def _pack(M, P):
-    """Interior images as one flat vector (masses first)."""
-    return np.concatenate([M[1:-1].ravel(), P[1:-1].ravel()])
+def _pack(M, P, lo=1, hi=-1):
+    """Images lo .. hi-1 (default the interior ones) as one flat vector (masses first)."""
+    return np.concatenate([M[lo:hi].ravel(), P[lo:hi].ravel()])
+
+
+def advance(st: PathString, stepper):
+    """One iteration of the string: G(x) by :meth:`PathString.step`, then the stepper's
+    next iterate from x and G(x), each process on its block of images (``st.own``),
+    the blocks gathered at the end.  Returns (the step's StringStep, x: the interior
+    images of this process's block before it, :func:`_pack`, for :func:`_restore`)."""
+    lo, hi = st.own  # this process's block of the interior images (all when serial)
+    x_prev = _pack(st.M, st.P, lo, hi)
+    if stepper.name == "explicit":
+        return st.step(), x_prev
+    step = st.step(share=False)  # G(x) on this process's block only
+    xn = stepper.next(x_prev, _pack(st.M, st.P, lo, hi), key=(int(st.climbing), int(step.saddle)))
+    _unpack(xn, st)  # (under mpirun the string stays in blocks: PathString.whole gathers it)
+    return step, x_prev
 
 
 def _restore(v, st: PathString):
-    """Interior images exactly as :func:`_pack` stored them."""
-    K2, n = st.M.shape[0] - 2, st.M.shape[1]
-    st.M[1:-1] = v[: K2 * n].reshape(K2, n)
-    st.P[1:-1] = v[K2 * n:].reshape(st.P[1:-1].shape)
+    """The string as it was before :func:`advance` returned ``v`` (every process
+    restores its block exactly as :func:`_pack` stored it, then the blocks are
+    gathered)."""
+    lo, hi = st.own
+    k, n = hi - lo, st.M.shape[1]
+    st.M[lo:hi] = v[: k * n].reshape(k, n)
+    st.P[lo:hi] = v[k * n:].reshape(st.P[lo:hi].shape)
+    st.stale = st.ctx.parallel
+    st.whole()
 
 
 def _unpack(v, st: PathString):
-    """Interior images from the stepper's vector, each image's total mass kept exactly
-    what the plain step gave it (the Anderson combination conserves it only up to the
-    round-off of its coefficients, ~1e-10 relative when they are large: measured)."""
-    K2, n = st.M.shape[0] - 2, st.M.shape[1]
-    totals = st.M[1:-1].sum(axis=1)
-    st.M[1:-1] = v[: K2 * n].reshape(K2, n)
-    st.M[1:-1] *= (totals / st.M[1:-1].sum(axis=1))[:, None]
-    st.P[1:-1] = v[K2 * n:].reshape(st.P[1:-1].shape)
+    """This process's block of images (``st.own``) from the stepper's vector of it,
+    each image's total mass kept exactly what the plain step gave it (the Anderson
+    combination conserves it only up to the round-off of its coefficients, ~1e-10
+    relative when they are large: measured); row sums in a fixed order
+    (:func:`pyworkflow.native.rowsum`: the same bits in any block)."""
+    lo, hi = st.own
+    k, n = hi - lo, st.M.shape[1]
+    M = st.M[lo:hi]
+    totals = native.rowsum(M)
+    M[...] = v[: k * n].reshape(k, n)
+    M *= (totals / native.rowsum(M))[:, None]
+    st.P[lo:hi] = v[k * n:].reshape(st.P[lo:hi].shape)
 
 
 def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, ref, stepper=None,
            step_scale=1.0):
     fl = su.flow
+    st.whole()  # (a collective under mpirun, as stepper.state() below)
     H, F = step.H, step.F
     kin = fl.kinetic(st.M, st.P)
     ext = np.zeros_like(F) if step.Phi is None else step.Phi
@@ -479,6 +507,7 @@ def run_path(scene: Scene, out, resume=False, quiet=False, max_iter=None, su: Se
 
 def _evaluated(st: PathString, residual, climbing) -> StringStep:
     """Energies of the string as it is now, as a StringStep (saddle = highest interior)."""
+    st.whole()
     fr, H, F, Phi = st.evaluate()
     return StringStep(residual, H, F, int(np.argmax(H[1:-1])) + 1, climbing, Phi)
 
@@ -581,7 +610,7 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
             good.phase = "relaxed"
             _write(out, good)
             ctx["checkpoint"] = True
-        stepper = make_path_stepper(su, sc)
+        stepper = make_path_stepper(su, sc, st)
         if resume:
             stepper.restore(old.stepper)
         total = pa.max_iter if max_iter is None else max_iter
@@ -599,19 +628,17 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
                     ctx["message"] = (f"interrupted by {errors.signame(sig)} at iteration "
                                       f"{st.iteration}: checkpoint written to {out}; continue with --resume")
                     raise Interrupted(sig, ctx["message"])
-                x_prev = _pack(st.M, st.P)  # interior images (the endpoints never move)
                 if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
                         and hist["residual"][-1] < pa.climb_below):
                     st.climbing = True
                     best = np.inf  # the iteration map changes: the residual may jump up
-                step = st.step()
-                if stepper.name != "explicit":  # st holds G(x); the stepper picks the next x
-                    _unpack(stepper.next(x_prev, _pack(st.M, st.P),
-                                         key=(int(st.climbing), int(step.saddle))), st)
+                step, x_prev = advance(st, stepper)
                 if ref is None:
                     ref = step.residual if step.residual > 0 else 1.0
                 rel = step.residual / ref
-                bad = (not np.isfinite(rel)) or np.any(st.M <= 0) or rel > pa.blowup_factor * min(best, 1.0)
+                lo, hi = st.own  # (the string may be in blocks: each process checks its own)
+                nonpositive = st.ctx.any(bool(np.any(st.M[lo:hi] <= 0)))
+                bad = (not np.isfinite(rel)) or nonpositive or rel > pa.blowup_factor * min(best, 1.0)
                 if bad:
                     _restore(x_prev, st)
                     _write(out, good)
@@ -631,9 +658,10 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
                 converged = converged and rel < pa.tol
                 if converged:
                     break
-                sig = su.engine.ctx.agree_signal(guard.received)  # every rank stops together
-                if (st.iteration % pa.checkpoint_every == 0 or sig is not None
-                        or time.monotonic() - last_ck >= pa.checkpoint_seconds):
+                # every rank stops, and writes a checkpoint, together
+                sig, due = su.engine.ctx.agree(guard.received,
+                                               time.monotonic() - last_ck >= pa.checkpoint_seconds)
+                if st.iteration % pa.checkpoint_every == 0 or sig is not None or due:
                     good = _state(su, sc, st, step, hist, ends, False, ref, stepper, step_scale=f)
                     good.phase = "string"
                     _write(out, good)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import native
 from .engine import ImageForces
 from .remap import Geometry
 
@@ -40,8 +41,9 @@ class Flow:
     # -- energies ------------------------------------------------------------
     @staticmethod
     def kinetic(M, P):
-        """sum_j |P_j|^2 / (2 m_j) per image: M (K, N), P (K, N, d) -> (K,) energy."""
-        return 0.5 * np.einsum("kn,kn->k", np.einsum("knd,knd->kn", P, P), 1.0 / M)
+        """sum_j |P_j|^2 / (2 m_j) per image: M (K, N), P (K, N, d) -> (K,) energy (each
+        image summed in one fixed order: :func:`pyworkflow.native.kinetic`)."""
+        return native.kinetic(M, P)
 
     def forces(self, M, P) -> ImageForces:
         return self.engine.evaluate_images(M, P, want_mu=self.chemical)
@@ -142,6 +144,11 @@ class Flow:
         gathers them (:meth:`pyworkflow.engine.DistributedEngine.map_images`)."""
         return self.engine.map_images(self._evaluate_block, M, P)
 
+    def evaluate_block(self, M, P):
+        """:meth:`evaluate` of the images ``M``, ``P`` by this process alone (its block of
+        a string under mpirun; nothing gathered)."""
+        return self._evaluate_block(M, P)
+
     def _evaluate_block(self, M, P):
         fr = self.engine.local.evaluate_images(M, P, want_mu=self.chemical)
         if len(M) == 0:
@@ -161,11 +168,10 @@ class Flow:
 
     # -- metric --------------------------------------------------------------
     def inner(self, am, aP, bm, bP):
-        """Inner product per image: arrays (K, N), (K, N, d) -> (K,).  (Products, then
-        one matrix-vector product per part: 2.7x faster than a three-operand einsum,
-        measured.)"""
-        K = len(am)
-        return (am * bm) @ self.w + self.lam * ((aP * bP).reshape(K, self._wd.size) @ self._wd)
+        """Inner product per image: arrays (K, N), (K, N, d) -> (K,).  Each image's sum
+        in one fixed order (:func:`pyworkflow.native.wdot`), so that an image gets the
+        same bits in a block of images (an MPI rank's) as in the whole string."""
+        return native.wdot(am, bm, self.w) + self.lam * native.wdot(aP, bP, self._wd)
 
     def norm(self, am, aP):
         return np.sqrt(np.maximum(self.inner(am, aP, am, aP), 0.0))

@@ -24,9 +24,9 @@ import numpy as np
 import scipy.sparse as sp
 
 LIBRARY = "libpwrates.so"
-VERSION = 6
+VERSION = 7
 
-_dp = ctypes.POINTER(ctypes.c_double)
+_dp = ctypes.c_void_p  # array arguments: their addresses (ints), 10x cheaper than data_as
 
 
 @functools.lru_cache(maxsize=1)
@@ -40,7 +40,7 @@ def library():
         return None
     if lib.pw_rates_version() != VERSION:
         return None
-    i64, i32 = ctypes.POINTER(ctypes.c_int64), ctypes.POINTER(ctypes.c_int32)
+    i64 = i32 = ctypes.c_void_p
     lib.pw_rate_parts.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
                                   _dp, _dp, _dp, _dp, _dp, _dp, _dp]
     lib.pw_rates_width.restype = ctypes.c_int
@@ -50,6 +50,12 @@ def library():
     lib.pw_copy3.restype = None
     lib.pw_block.argtypes = [_dp, ctypes.c_int64, ctypes.c_int64, ctypes.c_int, ctypes.c_int64,
                              ctypes.c_int64, ctypes.c_int64, ctypes.c_int64, ctypes.c_double, _dp]
+    for f in ("pw_wdot", "pw_kinetic", "pw_hdots", "pw_hcomb"):
+        getattr(lib, f).restype = None
+    lib.pw_wdot.argtypes = [n, n, _dp, n, _dp, n, _dp, _dp]
+    lib.pw_kinetic.argtypes = [n, n, ctypes.c_int, _dp, _dp, _dp]
+    lib.pw_hdots.argtypes = [n, _dp, n, n, n, n, _dp, _dp, _dp]
+    lib.pw_hcomb.argtypes = [n, _dp, n, _dp, _dp, n, _dp]
     lib.pw_chemical_force.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
                                       _dp, _dp, _dp]
     return lib
@@ -78,8 +84,118 @@ def copy3(dst, src, div=None):
                  None if div is None else _ptr(div), *vs)
 
 
-def _ptr(a, kind=_dp):
-    return a.ctypes.data_as(kind)
+# -- reductions per image in a fixed order (the same bits in any block of images) ------
+#
+# The string's per-image inner products and Anderson's sums are computed image by image
+# in C with one summation order, so that a block of images (an MPI rank's share) gives
+# each image the bits the whole array gives it; the sums over images are then taken
+# by the caller over the gathered per-image values (pyworkflow.parallel).  numpy's
+# BLAS products do not promise that (measured: 21,009 of 1.1e5 row results of a
+# matrix-vector product changed with the rows around them).  The numpy expressions
+# below are the fallbacks without the library.
+
+
+def _rows(a):
+    """A float64 array whose rows (first axis) have unit-stride entries."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim < 2 or not a[0].flags.c_contiguous or a.strides[0] % 8:
+        a = np.ascontiguousarray(a)
+    return a
+
+
+def wdot(a, b, w):
+    """Per-row weighted dot products sum_j a[k, j] b[k, j] w[j]: a, b (K, ...) with
+    w.size entries per row; (K,)."""
+    lib = library()
+    K = len(a)
+    if lib is None or K == 0:
+        return (a.reshape(K, -1) * b.reshape(K, -1)) @ w if K else np.zeros(0)
+    a, b = _rows(a), _rows(b)
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    n = w.size
+    if a[0].size != n or b[0].size != n:
+        raise ValueError(f"wdot: rows of {a[0].size} and {b[0].size} entries for {n} weights")
+    out = np.empty(K)
+    lib.pw_wdot(K, n, _ptr(a), a.strides[0] // 8, _ptr(b), b.strides[0] // 8, _ptr(w), _ptr(out))
+    return out
+
+
+def rowsum(a):
+    """Sums of the rows of a (K, n) array, each in :func:`wdot`'s fixed order; (K,)."""
+    lib = library()
+    if lib is None or len(a) == 0:
+        return np.sum(a, axis=1)
+    a = _rows(a)
+    K, n = a.shape
+    one = _ones(n)
+    out = np.empty(K)
+    lib.pw_wdot(K, n, _ptr(a), a.strides[0] // 8, _ptr(one), 0, _ptr(one), _ptr(out))
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _ones(n):
+    o = np.ones(n)
+    o.flags.writeable = False
+    return o
+
+
+def kinetic(M, P):
+    """sum_j |P_kj|^2 / (2 M_kj) per image: M (K, N), P (K, N, d) -> (K,)."""
+    lib = library()
+    if lib is None or len(M) == 0:
+        return 0.5 * np.einsum("kn,kn->k", np.einsum("knd,knd->kn", P, P), 1.0 / M)
+    M = np.ascontiguousarray(M, dtype=np.float64)
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    K, n = M.shape
+    out = np.empty(K)
+    lib.pw_kinetic(K, n, P.shape[2], _ptr(M), _ptr(P), _ptr(out))
+    return out
+
+
+def hdots(H, m, K, n, nd, u, v):
+    """Per-image dot products of the first ``m`` rows of ``H`` (rows laid out as the
+    stepper's vectors of K images: [masses (K, n) | momenta (K, nd)]) with u and v:
+    (m, K, 2), [..., 0] with u, [..., 1] with v."""
+    lib = library()
+    L = K * (n + nd)
+    if L == 0 or m == 0:  # no images in this block (more processes than images), no rows
+        return np.zeros((m, K, 2))
+    if lib is None:
+        out = np.empty((m, K, 2))
+        for c, x in enumerate((u, v)):
+            hm = H[:m, :K * n].reshape(m, K, n) * x[:K * n].reshape(K, n)
+            hp = H[:m, K * n:L].reshape(m, K, nd) * x[K * n:L].reshape(K, nd)
+            out[..., c] = hm.sum(axis=2) + hp.sum(axis=2)
+        return out
+    if H.dtype != np.float64 or H.strides[1] != 8 or H.shape[1] < L:
+        raise ValueError("hdots: H must be a float64 array with unit-stride rows of the vectors' length")
+    u = np.ascontiguousarray(u, dtype=np.float64)
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    if u.size != L or v.size != L:
+        raise ValueError(f"hdots: vectors of {u.size}, {v.size} entries for {L}")
+    out = np.empty((m, K, 2))
+    lib.pw_hdots(m, _ptr(H), H.strides[0] // 8, K, n, nd, _ptr(u), _ptr(v), _ptr(out))
+    return out
+
+
+def hcomb(H, m, gamma, g):
+    """g - gamma @ H[:m] with every entry summed over the rows in order: (L,)."""
+    lib = library()
+    g = np.ascontiguousarray(g, dtype=np.float64)
+    if lib is None or g.size == 0:
+        return g - gamma @ H[:m]
+    gamma = np.ascontiguousarray(gamma, dtype=np.float64)
+    if H.dtype != np.float64 or H.strides[1] != 8 or H.shape[1] != g.size or len(gamma) < m:
+        raise ValueError("hcomb: H must be float64 with unit-stride rows of g's length")
+    out = np.empty(g.size)
+    lib.pw_hcomb(m, _ptr(H), H.strides[0] // 8, _ptr(gamma), _ptr(g), g.size, _ptr(out))
+    return out
+
+
+def _ptr(a, kind=None):
+    """The address of a numpy array's data (the caller keeps the array alive)."""
+    return a.ctypes.data
 
 
 def _on_pattern(pattern, mats):
@@ -151,8 +267,8 @@ class RateKernels:
         d = self.d
         args = [np.ascontiguousarray(x, dtype=float) for x in (Ma, Pa, FCa, FFa)]
         dm, do, de = np.empty((Kp, n)), np.empty((Kp, n, d)), np.empty((Kp, n, d))
-        rc = self.lib.pw_rate_parts(d, n, Kp, _ptr(self.indptr, ctypes.POINTER(ctypes.c_int64)),
-                                    _ptr(self.indices, ctypes.POINTER(ctypes.c_int32)),
+        rc = self.lib.pw_rate_parts(d, n, Kp, _ptr(self.indptr),
+                                    _ptr(self.indices),
                                     _ptr(self.vals), *(_ptr(a) for a in args),
                                     _ptr(dm), _ptr(do), _ptr(de))
         if rc:
@@ -165,8 +281,8 @@ class RateKernels:
         Ma = np.ascontiguousarray(Ma, dtype=float)
         mua = np.ascontiguousarray(mua, dtype=float)
         F = np.empty((Ma.shape[0], n, self.d, Ma.shape[2]))
-        rc = self.lib.pw_chemical_force(self.d, n, Kp, _ptr(self.indptr_t, ctypes.POINTER(ctypes.c_int64)),
-                                        _ptr(self.indices_t, ctypes.POINTER(ctypes.c_int32)),
+        rc = self.lib.pw_chemical_force(self.d, n, Kp, _ptr(self.indptr_t),
+                                        _ptr(self.indices_t),
                                         _ptr(self.vals_t), _ptr(Ma), _ptr(mua), _ptr(F))
         if rc:
             raise ValueError(f"pw_chemical_force: unsupported dimension {self.d} or images {Kp}")

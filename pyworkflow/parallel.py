@@ -1,12 +1,17 @@
 """The run context: one process, or K processes under ``mpirun`` (mpi4py, the ``mpich``
 wheel's ``mpirun``).
 
-Under ``mpirun -np K`` every rank runs the same driver on the same data; the images of
-the string are split over the ranks in contiguous blocks (:func:`block`), each rank
-evaluates its block with its own LAMMPS instance, and the results are gathered on every
-rank (:meth:`Context.allgather`), so that every rank holds the same string, bit for
-bit, and takes the same decisions.  Only rank 0 writes files, progress bars and
-messages (:attr:`Context.root`).
+Under ``mpirun -np K`` every rank runs the same driver; the interior images of the
+string are split over the ranks in contiguous blocks (:func:`block`).  Each rank
+evaluates its block with its own LAMMPS instance and does the string's per-image work
+on it (rates, tangents, projections, its part of the reparametrization and of the
+Anderson stepper's history, :class:`pyworkflow.string.PathString`); what the ranks
+exchange is small: the images next to each block, per-image scalars (energies,
+residuals, segment lengths, the stepper's per-image sums) and, for checkpoints and the
+result, the whole string.  Every sum over entries is taken per image in one fixed
+order (:mod:`pyworkflow.native`) and the sums over images over the gathered per-image
+values, so every rank takes the same decisions and the path equals the serial one bit
+for bit.  Only rank 0 writes files, progress bars and messages (:attr:`Context.root`).
 
 A process is "under MPI" when the launcher says so (``PMI_SIZE``, ``OMPI_COMM_WORLD_SIZE``
 or ``PMIX_SIZE`` > 1); otherwise mpi4py is not needed for the run context.
@@ -75,6 +80,19 @@ class Context:
         s = self.comm.allreduce(int(signum) if signum is not None else 0, op=MPI.MAX)
         return s or None
 
+    def agree(self, signum, flag: bool):
+        """(:meth:`agree_signal`, :meth:`any` of ``flag``) in one collective: the
+        driver's "stop" and "write a checkpoint now" (due by the clock, which the ranks
+        read at different moments), which every rank must take together (a checkpoint
+        gathers the stepper's history)."""
+        if not self.parallel:
+            return signum, bool(flag)
+        from mpi4py import MPI
+
+        v = np.array([int(signum) if signum is not None else 0, 1 if flag else 0], dtype=np.int64)
+        self.comm.Allreduce(MPI.IN_PLACE, v, op=MPI.MAX)
+        return (int(v[0]) or None), bool(v[1])
+
     def bcast(self, obj, root: int = 0):
         return obj if not self.parallel else self.comm.bcast(obj, root=root)
 
@@ -92,6 +110,44 @@ class Context:
         out = np.empty((n,) + local.shape[1:], dtype=float)
         t = time.perf_counter()
         self.comm.Allgatherv([local, MPI.DOUBLE], [out, counts, displ, MPI.DOUBLE])
+        self.comm_time += time.perf_counter() - t
+        return out
+
+
+    def allgather_into(self, full: np.ndarray):
+        """Fill a C-contiguous float64 array (n, ...) in place on every rank: each rank's
+        rows [lo, hi) (its :func:`block` of n) are already set and sent to all the
+        others (MPI_IN_PLACE: no copies).  Serial: nothing to do."""
+        if not self.parallel:
+            return full
+        from mpi4py import MPI
+
+        if not (full.flags.c_contiguous and full.dtype == np.float64):
+            raise ValueError("allgather_into needs a C-contiguous float64 array")
+        n = len(full)
+        row = int(np.prod(full.shape[1:], dtype=int))
+        counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
+        displ = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+        t = time.perf_counter()
+        self.comm.Allgatherv(MPI.IN_PLACE, [full, counts, displ, MPI.DOUBLE])
+        self.comm_time += time.perf_counter() - t
+        return full
+
+    def gather(self, local: np.ndarray, n: int):
+        """:meth:`allgather` onto rank 0 only (None on the other ranks): for checkpoints,
+        whose whole arrays only the writing rank needs."""
+        local = np.ascontiguousarray(local, dtype=float)
+        if not self.parallel:
+            return local
+        from mpi4py import MPI
+
+        row = int(np.prod(local.shape[1:], dtype=int))
+        counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
+        displ = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+        out = np.empty((n,) + local.shape[1:], dtype=float) if self.root else None
+        t = time.perf_counter()
+        self.comm.Gatherv([local, MPI.DOUBLE], [out, counts, displ, MPI.DOUBLE] if self.root else None,
+                          root=0)
         self.comm_time += time.perf_counter() - t
         return out
 

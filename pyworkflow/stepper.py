@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import native
+
 
 class Explicit:
     """X_{k+1} = G(X_k)."""
@@ -64,17 +66,30 @@ class Anderson:
     pairs are kept in ring buffers; gamma solves the m x m normal equations of the
     weighted least-squares problem (Tikhonov-regularized at ``rcond`` of its largest
     diagonal entry).
+
+    Distributed (``layout``, ``ctx``): the vectors hold K images, [masses (K, n) |
+    momenta (K, nd)] (``layout`` = (K, n, nd); default one image of all entries), and
+    under ``mpirun`` each process passes its block of the string's ``images`` images
+    (:func:`pyworkflow.parallel.block`).  Every sum over entries is taken per image in a
+    fixed order (:func:`pyworkflow.native.hdots`), the per-image values are gathered
+    (``ctx``) and summed over the images in one order, and the new iterate is formed
+    entry by entry (:func:`pyworkflow.native.hcomb`): every process takes the same
+    decisions, and a block's entries are those of the serial run bit for bit.  Each
+    process keeps only its block's history.
     """
 
     name = "anderson"
 
     def __init__(self, weights=None, memory=8, restart_factor=10.0, positive=None, rcond=1e-12,
-                 giveup=(20, 50)):
+                 giveup=(20, 50), layout=None, ctx=None, images=None):
         self.sw = None if weights is None else np.sqrt(np.asarray(weights, dtype=float))
         self.m = int(memory)
         self.restart_factor = float(restart_factor)
         self.positive = positive
         self.rcond = rcond
+        self.layout = layout  # (K, n, nd) of this process's vectors; None: one image
+        self.ctx = ctx
+        self.images = images  # images of the whole string (the gathers' total)
         self.restarts = 0
         self.rejected = 0
         self.giveup = giveup  # (restarts, calls): that many restarts within that many calls
@@ -82,6 +97,10 @@ class Anderson:
         self.restart_calls = []  # the calls at which the history restarted (last giveup[0])
         self.plain = False  # gave up: plain steps from then on
         self.reset()
+
+    @property
+    def _parallel(self):
+        return self.ctx is not None and self.ctx.parallel
 
     def reset(self):
         self._dF = None  # (m, n) ring buffer of weighted differences of f = G(x) - x
@@ -96,22 +115,70 @@ class Anderson:
     def _w(self, v):
         return v if self.sw is None else v * self.sw
 
+    def _layout(self, size):
+        return self.layout if self.layout is not None else (1, size, 0)
+
+    def _sum_images(self, parts):
+        """Per-image values (K, c) of this process -> their sums over all images of
+        the string (c,), the same bits on every process and in a serial run."""
+        if self._parallel:
+            parts = self.ctx.allgather(parts, self.images)
+        return parts.sum(axis=0)
+
     def _rows(self):
         """Indices of the filled rows, oldest first."""
         if self._k < self.m:
             return np.arange(self._k)
         return (self._pos + np.arange(self.m)) % self.m
 
+    # -- checkpoints: the serial layout, whatever the number of processes -------------
+    def _whole(self, X):
+        """Rows of this process's vectors (r, L) -> rows of the whole string's vectors in
+        the serial layout, on the root process (None elsewhere)."""
+        if not self._parallel:
+            return X
+        K, n, nd = self.layout
+        X = np.asarray(X, dtype=float).reshape(len(X), -1)
+        r = len(X)
+        parts = []
+        for a, b, w in ((0, K * n, n), (K * n, K * (n + nd), nd)):
+            loc = np.ascontiguousarray(X[:, a:b].reshape(r, K, w).transpose(1, 0, 2))
+            full = self.ctx.gather(loc, self.images)  # (images, r, w) on the root
+            parts.append(None if full is None else full.transpose(1, 0, 2).reshape(r, -1))
+        return None if parts[0] is None else np.concatenate(parts, axis=1)
+
+    def _mine(self, X):
+        """Rows in the serial layout -> this process's block of them."""
+        if not self._parallel:
+            return np.array(X, dtype=float)
+        from .parallel import block
+
+        K, n, nd = self.layout
+        lo, _ = block(self.images, self.ctx.size, self.ctx.rank)
+        X = np.asarray(X, dtype=float)
+        N = self.images * n
+        return np.concatenate([X[..., lo * n:(lo + K) * n], X[..., N + lo * nd:N + (lo + K) * nd]],
+                              axis=-1)
+
     def state(self):
         """The history for a checkpoint: the ring buffers as they are (positions
-        included), so that a restored stepper continues bit for bit."""
+        included), so that a restored stepper continues bit for bit; the serial layout
+        on the root process under mpirun (a collective: every process calls it)."""
         key = self._key if self._key is not None else (-1, -1)
         has = self._last is not None
-        return {"dF": self._dF if self._dF is not None else np.zeros((0, 0)),
-                "dG": self._dG if self._dG is not None else np.zeros((0, 0)),
+        if self._dF is not None:
+            dF, dG = self._whole(self._dF), self._whole(self._dG)
+        else:
+            dF = dG = np.zeros((0, 0))
+        last_f = self._whole(self._last[0][None]) if has else np.zeros((1, 0))
+        last_g = self._whole(self._last[1][None]) if has else np.zeros((1, 0))
+        last_f, last_g = (None, None) if last_f is None else (last_f[0], last_g[0])
+        if self._parallel and not self.ctx.root:
+            dF = dG = np.zeros((0, 0))
+            last_f = last_g = np.zeros(0)
+        return {"dF": dF, "dG": dG,
                 "A": self._A.copy(), "k": int(self._k), "pos": int(self._pos),
-                "last_f": self._last[0] if has else np.zeros(0),
-                "last_g": self._last[1] if has else np.zeros(0),
+                "last_f": last_f, "last_g": last_g,
                 "key": np.asarray(key, dtype=np.int64), "best": float(self._best),
                 "restarts": int(self.restarts), "rejected": int(self.rejected),
                 "calls": int(self.calls), "plain": int(self.plain),
@@ -122,13 +189,13 @@ class Anderson:
             return
         self.reset()
         if np.size(state["dF"]):
-            self._dF = np.array(state["dF"], dtype=float)
-            self._dG = np.array(state["dG"], dtype=float)
+            self._dF = np.ascontiguousarray(self._mine(state["dF"]))
+            self._dG = np.ascontiguousarray(self._mine(state["dG"]))
         if np.shape(state["A"]) == self._A.shape:
             self._A = np.array(state["A"], dtype=float)
         self._k, self._pos = int(state["k"]), int(state["pos"])
         if len(state["last_f"]):
-            self._last = (np.array(state["last_f"]), np.array(state["last_g"]))
+            self._last = (self._mine(state["last_f"]), self._mine(state["last_g"]))
         key = tuple(int(k) for k in np.asarray(state["key"]).ravel())
         self._key = None if key == (-1, -1) else key
         self._best = float(state["best"])
@@ -138,29 +205,26 @@ class Anderson:
         self.plain = bool(int(state.get("plain", 0)))
         self.restart_calls = [int(c) for c in np.asarray(state.get("restart_calls", []), dtype=np.int64).ravel()]
 
-    def _push(self, df, dg, fw):
-        """Store the new differences (overwriting the oldest row when full) and return
-        dF @ fw over the filled rows (the right-hand side of the normal equations).
-        One pass over dF gives both the new row of the Gram matrix and dF @ fw (two
-        columns in one product: the buffers are m x n, tens of MB on a large scene)."""
-        if self._dF is None:
-            self._dF = np.zeros((self.m, df.size))
-            self._dG = np.zeros((self.m, dg.size))
-        i = self._pos
-        k_old = self._k
-        U = self._dF[:k_old] @ np.stack([fw, df], axis=1) if k_old else np.zeros((0, 2))
-        self._dF[i] = df
-        self._dG[i] = dg
-        self._k = min(self._k + 1, self.m)
-        self._pos = (i + 1) % self.m
-        col = np.empty(self._k)
-        rhs = np.empty(self._k)
-        col[:k_old], rhs[:k_old] = U[:, 1], U[:, 0]
-        col[i] = df @ df
-        rhs[i] = df @ fw
-        self._A[i, : self._k] = col
-        self._A[: self._k, i] = col
-        return rhs
+    # -- the iteration ---------------------------------------------------------------
+    def _sums(self, fw, df):
+        """Everything the iteration sums over entries, in one pass over the history and
+        one gather: |f|^2 and, with the new difference ``df`` written into the row it
+        will take (``self._pos``), the products of every filled row with f and df
+        (the right-hand side and the new row of the Gram matrix).  Returns (|f|^2, rows
+        (k,) or None, rhs (k,), col (k,))."""
+        K, n, nd = self._layout(fw.size)
+        parts = [native.hdots(fw[None], 1, K, n, nd, fw, fw)[0, :, :1]]  # (K, 1)
+        rows = None
+        if df is not None:
+            k = min(self._k + 1, self.m)
+            rows = np.arange(k)
+            d = native.hdots(self._dF, k, K, n, nd, fw, df)  # (k, K, 2): rows . f, rows . df
+            parts.append(d.transpose(1, 0, 2).reshape(K, 2 * k))
+        tot = self._sum_images(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0])
+        if rows is None:
+            return float(tot[0]), None, None, None
+        pair = tot[1:].reshape(len(rows), 2)
+        return float(tot[0]), rows, pair[:, 0], pair[:, 1]
 
     def next(self, x, gx, key=None):
         self.calls += 1
@@ -169,7 +233,17 @@ class Anderson:
         x = np.asarray(x, dtype=float)
         gx = np.asarray(gx, dtype=float)
         fw = self._w(gx - x)
-        fn = float(np.sqrt(fw @ fw))
+        df = None
+        i = self._pos
+        if self._last is not None:  # the new differences go into row i (unused if restarted)
+            if self._dF is None:
+                self._dF = np.zeros((self.m, fw.size))
+                self._dG = np.zeros((self.m, gx.size))
+            np.subtract(fw, self._last[0], out=self._dF[i])
+            np.subtract(gx, self._last[1], out=self._dG[i])
+            df = self._dF[i]
+        ff, rows, rhs, col = self._sums(fw, df)
+        fn = float(np.sqrt(ff))
         if key != self._key or not np.isfinite(fn) or fn > self.restart_factor * self._best:
             if self._last is not None:
                 self.restarts += 1
@@ -184,10 +258,13 @@ class Anderson:
                     return gx
             self.reset()
             self._key = key
+            rows = None
         self._best = min(self._best, fn)
-        rhs = None
-        if self._last is not None:
-            rhs = self._push(fw - self._last[0], gx - self._last[1], fw)
+        if rows is not None:  # the new row i of the Gram matrix (and its column)
+            self._k = len(rows)
+            self._pos = (i + 1) % self.m
+            self._A[i, : self._k] = col
+            self._A[: self._k, i] = col
         self._last = (fw, gx.copy())
         if self._k == 0:
             return gx
@@ -200,8 +277,11 @@ class Anderson:
             self.reset()
             self._key = key
             return gx
-        xn = gx - gamma @ self._dG[:k]
-        if self.positive is not None and np.any(xn[self.positive] <= 0):
+        xn = native.hcomb(self._dG, k, gamma, gx)
+        bad = self.positive is not None and bool(np.any(xn[self.positive] <= 0))
+        if self.ctx is not None:
+            bad = self.ctx.any(bad)  # every process rejects together
+        if bad:
             self.rejected += 1
             self.reset()
             self._key = key
@@ -237,14 +317,17 @@ def relax_kind_of(scene) -> str:
     return kind
 
 
-def make_stepper(settings, weights=None, positive=None, kind=None):
+def make_stepper(settings, weights=None, positive=None, kind=None, layout=None, ctx=None,
+                 images=None):
     """The stepper of a [path] table (``stepper``, ``anderson_memory``); ``kind``
-    overrides ``settings.stepper`` (the driver passes :func:`kind_of` of the scene)."""
+    overrides ``settings.stepper`` (the driver passes :func:`kind_of` of the scene);
+    ``layout``, ``ctx``, ``images``: a block of the string's images (:class:`Anderson`)."""
     kind = kind or getattr(settings, "stepper", "explicit")
     if kind == "auto":
         kind = "anderson"
     if kind not in KINDS:
         raise ValueError(f"unknown stepper {kind!r} (known: {', '.join(KINDS)})")
     if kind == "anderson":
-        return Anderson(weights, memory=getattr(settings, "anderson_memory", 20), positive=positive)
+        return Anderson(weights, memory=getattr(settings, "anderson_memory", 20), positive=positive,
+                        layout=layout, ctx=ctx, images=images)
     return Explicit(weights)

@@ -70,6 +70,15 @@ class PathString:
         self.last: StringStep | None = None
         self.climbing = False  # switched on by the driver (see PathSettings.climb_*)
         self.climb_prev = None  # k* of the previous iteration (step 2)
+        # under mpirun each process updates its block [lo, hi) of the interior images
+        # (forces, rates, tangents, projections) and the blocks are gathered before the
+        # reparametrization: the run context of the flow's engine (serial: all of them)
+        from .parallel import SERIAL, block
+
+        self.ctx = getattr(flow.engine, "ctx", SERIAL)
+        lo, hi = block(self.K - 2, self.ctx.size, self.ctx.rank)
+        self.own = (1 + lo, 1 + hi)
+        self.stale = False  # True: only the own block (and the endpoints) are current
 
     # -- geometry of the string ------------------------------------------------
     def arclength(self):
@@ -78,15 +87,17 @@ class PathString:
         seg = self.flow.norm(dm, dP)
         return np.concatenate([[0.0], np.cumsum(seg)])
 
-    def tangents(self, H):
-        """Unit tangents of the K-2 interior images.  ``upwind``: the difference
-        towards the neighbour of higher H; at a local extremum of H the two
-        differences weighted by the energy changes (Henkelman and Jonsson).
+    def tangents(self, H, lo=None, hi=None):
+        """Unit tangents of the interior images lo .. hi-1 (default all K-2).  ``upwind``:
+        the difference towards the neighbour of higher H; at a local extremum of H the
+        two differences weighted by the energy changes (Henkelman and Jonsson).
         ``centered``: X_{k+1} - X_{k-1}."""
-        dM = np.diff(self.M, axis=0)  # (K-1, N): X_{k+1} - X_k
-        dP = np.diff(self.P, axis=0)
+        lo = 1 if lo is None else lo
+        hi = self.K - 1 if hi is None else hi
+        dM = np.diff(self.M[lo - 1:hi + 1], axis=0)  # X_{k+1} - X_k, k = lo-1 .. hi-1
+        dP = np.diff(self.P[lo - 1:hi + 1], axis=0)
         pm, pP, qm, qP = dM[1:], dP[1:], dM[:-1], dP[:-1]  # forward / backward of interior k
-        hp, h0, hm = H[2:], H[1:-1], H[:-2]
+        hp, h0, hm = H[lo + 1:hi + 1], H[lo:hi], H[lo - 1:hi - 1]
         up = (hp > h0) & (h0 > hm)
         down = (hp < h0) & (h0 < hm)
         a, b = np.abs(hp - h0), np.abs(hm - h0)
@@ -101,17 +112,25 @@ class PathString:
         nrm = self.flow.norm(tm, tP)
         return tm / nrm[:, None], tP / nrm[:, None, None]
 
-    def reparametrize(self, fixed=None):
+    def reparametrize(self, fixed=None, rows=None, s=None):
         """Equal arc length; ``fixed`` = index kept in place (climbing image).  Each
         segment between cuts is interpolated from its own images only, so segments are
-        updated in place one after the other (no copy of the whole string)."""
-        s = self.arclength()
+        updated in place one after the other (no copy of the whole string).  ``rows`` =
+        (lo, hi): only the images lo .. hi-1 are set (a process's block; the others
+        keep their old values), from the images they are interpolated from; ``s``: the
+        arc lengths (K,) when the caller has them (default :meth:`arclength`)."""
+        lo, hi = (0, self.K) if rows is None else rows
+        s = self.arclength() if s is None else s
         kind = self.s.reparam
         cuts = [0, self.K - 1] if fixed is None else [0, fixed, self.K - 1]
         for a, b in zip(cuts[:-1], cuts[1:]):
             if b - a < 2:
                 continue
-            target = np.linspace(s[a], s[b], b - a + 1)[1:-1]
+            target = np.linspace(s[a], s[b], b - a + 1)[1:-1]  # images a+1 .. b-1
+            r0, r1 = max(a + 1, lo), min(b, hi)  # the ones to set
+            if r0 >= r1:
+                continue
+            target = target[r0 - a - 1:r1 - a - 1]
             if kind == "cubic" and b - a + 1 >= 4:
                 idx = np.arange(a, b + 1)
                 newM = CubicSpline(s[idx], self.M[idx], axis=0)(target)
@@ -121,8 +140,85 @@ class PathString:
                 t = (target - s[j]) / (s[j + 1] - s[j])
                 newM = (1 - t)[:, None] * self.M[j] + t[:, None] * self.M[j + 1]
                 newP = (1 - t)[:, None, None] * self.P[j] + t[:, None, None] * self.P[j + 1]
-            self.M[a + 1 : b] = newM
-            self.P[a + 1 : b] = newP
+            self.M[r0:r1] = newM
+            self.P[r0:r1] = newP
+
+    def sources(self, s, fixed=None):
+        """The image j of each image k after a linear reparametrization: it becomes a
+        combination of images j and j+1 (:meth:`reparametrize`); (K,), -1 for the
+        images that keep their place (the endpoints, the fixed one)."""
+        src = np.full(self.K, -1)
+        cuts = [0, self.K - 1] if fixed is None else [0, fixed, self.K - 1]
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            if b - a < 2:
+                continue
+            target = np.linspace(s[a], s[b], b - a + 1)[1:-1]
+            src[a + 1:b] = a + np.clip(np.searchsorted(s[a : b + 1], target) - 1, 0, b - a - 1)
+        return src
+
+    # -- the string over processes (mpirun) ---------------------------------------
+    def whole(self):
+        """Make every image current on every process (after :meth:`step` with
+        ``share=False``, the driver's stepper leaves each process only its block)."""
+        if self.stale:
+            self.share()
+            self.stale = False
+
+    def _halo(self):
+        """Exchange the images next to the blocks with the neighbouring processes: this
+        process receives image lo-1 (the last of the block before) and image hi (the
+        first of the block after); every block must hold an image."""
+        from mpi4py import MPI
+
+        c, r, size = self.ctx.comm, self.ctx.rank, self.ctx.size
+        lo, hi = self.own
+        n, q = self.M.shape[1], self.P[0].size
+        send, recv = np.empty(n + q), np.empty(n + q)
+        left = r - 1 if r > 0 else MPI.PROC_NULL
+        right = r + 1 if r < size - 1 else MPI.PROC_NULL
+        for out, dest, into, source in ((hi - 1, right, lo - 1, left), (lo, left, hi, right)):
+            send[:n] = self.M[out]
+            send[n:] = self.P[out].ravel()
+            c.Sendrecv([send, MPI.DOUBLE], dest=dest, recvbuf=[recv, MPI.DOUBLE], source=source)
+            if source != MPI.PROC_NULL:
+                self.M[into] = recv[:n]
+                self.P[into] = recv[n:].reshape(self.P[into].shape)
+
+    def _reparametrize_blocks(self, fixed, res):
+        """The reparametrization of this process's block after the update, without
+        gathering the string: the images next to the block from the neighbours
+        (:meth:`_halo`), the arc lengths from every block's segments (one small gather,
+        with the residuals ``res``), and the whole string gathered only when an image
+        of some block is interpolated from an image beyond its neighbours (or the
+        reparametrization is cubic, or a block is empty).  Returns the residuals of
+        all interior images (K-2,)."""
+        ctx, lo, hi, K = self.ctx, self.own[0], self.own[1], self.K
+        if self.s.reparam == "cubic" or K - 2 < ctx.size:
+            res = self.share(res[:, None])[:, 0]
+            self.reparametrize(fixed=fixed, rows=self.own)
+            return res
+        self._halo()
+        last = hi == K - 1
+        top = hi + 1 if last else hi  # the last block also measures the segment to B
+        seg = self.flow.norm(np.diff(self.M[lo - 1:top], axis=0), np.diff(self.P[lo - 1:top], axis=0))
+        loc = np.zeros((hi - lo, 3))  # residual, segment ending at the image, segment to B
+        loc[:, 0] = res
+        loc[:, 1] = seg[:hi - lo]
+        if last:
+            loc[-1, 2] = seg[-1]
+        allv = ctx.allgather(loc, K - 2)
+        s = np.concatenate([[0.0], np.cumsum(np.concatenate([allv[:, 1], allv[-1:, 2]]))])
+        src = self.sources(s, fixed)[1:-1]  # of the interior images
+        from .parallel import block
+
+        bounds = [block(K - 2, ctx.size, r) for r in range(ctx.size)]
+        blo = np.concatenate([np.full(b - a, 1 + a) for a, b in bounds])  # each image's block
+        bhi = np.concatenate([np.full(b - a, 1 + b) for a, b in bounds])
+        moved = src >= 0
+        if np.any(moved & ((src < blo - 1) | (src + 1 > bhi))):
+            self.share()  # an image comes from beyond its neighbours: the whole string
+        self.reparametrize(fixed=fixed, rows=self.own, s=s)
+        return allv[:, 0]
 
     # -- one iteration ---------------------------------------------------------
     def energies(self, fr):
@@ -143,11 +239,59 @@ class PathString:
         fr = self.flow.forces(self.M[1:-1], self.P[1:-1])
         return (fr,) + self.energies(fr)
 
-    def step(self) -> StringStep:
+    def _energies_block(self, fr, lo, hi):
+        """(H, F_h, Phi) of all K images from the forces ``fr`` of this process's block
+        [lo, hi): free energies, kinetic energies and forcing energies of the blocks
+        gathered (one small collective); the same values as :meth:`energies`."""
+        forced = fr.external is not None
+        loc = np.empty((hi - lo, 3))
+        loc[:, 0] = fr.free_energy
+        loc[:, 1] = self.flow.kinetic(self.M[lo:hi], self.P[lo:hi])
+        loc[:, 2] = fr.external if forced else 0.0
+        allv = self.ctx.allgather(loc, self.K - 2)
+        F = np.concatenate([[self.F_end[0]], allv[:, 0], [self.F_end[1]]])
+        ends = self.flow.kinetic(self.M[[0, -1]], self.P[[0, -1]])
+        H = F + np.concatenate([[ends[0]], allv[:, 1], [ends[1]]])
+        Phi = None
+        if forced:
+            if self.Phi_end is None:
+                raise ValueError("forced images but no forcing energy of the endpoints")
+            Phi = np.concatenate([[self.Phi_end[0]], allv[:, 2], [self.Phi_end[1]]])
+            H = H + Phi
+        return H, F, Phi
+
+    def share(self, extra=None):
+        """Gather every process's block of interior images into all processes, in place
+        (and the per-image values ``extra`` (block, c) into (K-2, c)); serial: nothing to
+        do."""
+        if not self.ctx.parallel:
+            return extra
+        ctx = self.ctx
+        if self.M.flags.c_contiguous and self.P.flags.c_contiguous:
+            ctx.allgather_into(self.M[1:-1])  # the interior rows of a C array: contiguous
+            ctx.allgather_into(self.P[1:-1])
+        else:  # pragma: no cover - the string's own arrays are C-contiguous
+            lo, hi = self.own
+            self.M[1:-1] = ctx.allgather(self.M[lo:hi], self.K - 2)
+            self.P[1:-1] = ctx.allgather(self.P[lo:hi], self.K - 2)
+        return None if extra is None else ctx.allgather(extra, self.K - 2)
+
+    def step(self, share: bool = True) -> StringStep:
+        """One plain iteration X -> G(X) of the whole string.  Under mpirun each process
+        computes and reparametrizes its block (:attr:`own`,
+        :meth:`_reparametrize_blocks`), and the blocks are gathered at the end;
+        ``share=False``: not gathered, the other blocks' images are left stale for the
+        caller's :meth:`share` (the driver's stepper works on the block first)."""
         fl = self.flow
+        lo, hi = self.own  # this process's interior images (all of them when serial)
+        if self.stale:  # the tangents need the images next to the block
+            if self.K - 2 < self.ctx.size:
+                self.whole()
+            else:
+                self._halo()
+        fr, *parts = fl.evaluate_block(self.M[lo:hi], self.P[lo:hi])
+        H, F, Phi = self._energies_block(fr, lo, hi)
         inner = slice(1, self.K - 1)
-        fr, *parts = fl.evaluate(self.M[inner], self.P[inner])
-        H, F, Phi = self.energies(fr)
         ks = int(np.argmax(H[inner])) + 1
         climbing = bool(self.s.climb and self.climbing)
         kp = self.climb_prev
@@ -155,26 +299,34 @@ class PathString:
                 H[ks] - H[kp] <= SADDLE_HYSTERESIS * (H[ks] - min(H[0], H[-1])):
             ks = kp  # a rival within 1e-3 of the barrier does not take over
         self.climb_prev = ks
-        sign = np.where(np.arange(1, self.K - 1) < ks, -1.0, 1.0)
+        sign = np.where(np.arange(lo, hi) < ks, -1.0, 1.0)
         bm, bP = fl.combine(*parts, sign)
-        tm, tP = self.tangents(H)
+        tm, tP = self.tangents(H, lo, hi)
         proj = fl.inner(bm, bP, tm, tP)
         nm = bm - proj[:, None] * tm
         nP = bP - proj[:, None, None] * tP
         if self.s.method == "projected":
-            um, uP = nm.copy(), nP.copy()
+            um, uP = nm, nP
         else:
-            um, uP = bm.copy(), bP.copy()
+            um, uP = bm, bP
         res = fl.norm(nm, nP)
-        if climbing:
-            c = ks - 1
+        if climbing and lo <= ks < hi:
+            c = ks - lo
+            um, uP = um.copy(), uP.copy()
             um[c] = bm[c] - 2 * proj[c] * tm[c]
             uP[c] = bP[c] - 2 * proj[c] * tP[c]
             res[c] = float(fl.norm(um[c][None], uP[c][None])[0])
         dt = self.s.dt
-        self.M[inner] += dt * um
-        self.P[inner] += dt * uP
-        self.reparametrize(fixed=ks if climbing else None)
+        self.M[lo:hi] += dt * um
+        self.P[lo:hi] += dt * uP
+        fixed = ks if climbing else None
+        if self.ctx.parallel:
+            res = self._reparametrize_blocks(fixed, res)
+            self.stale = True
+            if share:
+                self.whole()
+        else:
+            self.reparametrize(fixed=fixed)
         self.iteration += 1
         self.last = StringStep(float(res.max()), H, F, ks, climbing, Phi)
         return self.last

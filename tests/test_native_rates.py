@@ -109,3 +109,55 @@ def test_one_image_and_many_images_agree():
             assert np.abs(a[k] - b[0]).max() <= 1e-15 * np.abs(a[k]).max()
     finally:
         su.close()
+
+
+def test_per_image_sums_are_the_same_bits_in_any_block_of_images():
+    """The string's sums per image (pyworkflow.native: wdot for the metric, kinetic,
+    rowsum, Anderson's hdots and hcomb) equal their numpy formulas (1e-13 of the
+    largest value: the same products summed in another order) and give each image the same bits in
+    every contiguous block of 18 images (all 171 blocks; rows of 1,600 and 1,601
+    entries, so the loops' tails are used; blocks copied, so their alignment moves).
+    This is what makes the block-distributed string of a run under mpirun the serial
+    one bit for bit (test_mpi_path.py); BLAS's (a * b) @ w is not split-invariant
+    (measured here: thousands of its row results change with the rows around them).
+    (Planted by hand in C++: a first loop over the entries up to the next 32-byte
+    boundary, as BLAS kernels peel: fails.)"""
+    rng = np.random.default_rng(1)
+    K, d, m = 18, 2, 5
+    for N in (1600, 1601):
+        a, b = rng.standard_normal((K, N)), rng.standard_normal((K, N))
+        w = rng.random(N)
+        A, B = rng.standard_normal((K, N, d)), rng.standard_normal((K, N, d))
+        wd = np.repeat(w, d)
+        M = rng.random((K, N)) + 0.5
+        full = [native.wdot(a, b, w), native.wdot(A, B, wd), native.kinetic(M, A), native.rowsum(M)]
+        ref = [(a * b) @ w, (A * B).reshape(K, -1) @ wd,
+               0.5 * np.sum(np.sum(A * A, axis=2) / M, axis=1), M.sum(axis=1)]
+        for f, r in zip(full, ref):  # (relative to the largest: the dots cancel)
+            np.testing.assert_allclose(f, r, rtol=0, atol=1e-13 * np.abs(r).max())
+        n, nd = N, N * d
+        H = rng.standard_normal((m, K * (n + nd)))
+        u, v = rng.standard_normal(K * (n + nd)), rng.standard_normal(K * (n + nd))
+        hd = native.hdots(H, m, K, n, nd, u, v)
+        for c, x in enumerate((u, v)):
+            r = (np.einsum("rkn,kn->rk", H[:, :K * n].reshape(m, K, n), x[:K * n].reshape(K, n))
+                 + np.einsum("rkn,kn->rk", H[:, K * n:].reshape(m, K, nd), x[K * n:].reshape(K, nd)))
+            np.testing.assert_allclose(hd[..., c], r, rtol=1e-13, atol=1e-13 * np.abs(r).max())
+        g = rng.standard_normal(m)
+        hc = native.hcomb(H, m, g, u)
+        np.testing.assert_allclose(hc, u - g @ H, rtol=0, atol=1e-13 * np.abs(hc).max())
+
+        def part(X, lo, hi):  # block lo..hi-1 of the stepper's layout [masses | momenta]
+            return np.concatenate([X[..., lo * n:hi * n], X[..., K * n + lo * nd:K * n + hi * nd]], axis=-1)
+
+        for lo in range(K):
+            for hi in range(lo + 1, K + 1):
+                s = slice(lo, hi)
+                got = [native.wdot(a[s].copy(), b[s], w), native.wdot(A[s], B[s].copy(), wd),
+                       native.kinetic(M[s].copy(), A[s]), native.rowsum(M[s].copy())]
+                for f, gblock in zip(full, got):
+                    assert np.array_equal(gblock, f[s]), (N, lo, hi)
+                Hb = np.ascontiguousarray(part(H, lo, hi))
+                assert np.array_equal(native.hdots(Hb, m, hi - lo, n, nd, part(u, lo, hi), part(v, lo, hi)),
+                                      hd[:, s]), (N, lo, hi)
+                assert np.array_equal(native.hcomb(Hb, m, g, part(u, lo, hi)), part(hc, lo, hi)), (N, lo, hi)

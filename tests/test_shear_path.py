@@ -205,6 +205,27 @@ def test_shear_path_converges_and_conserves_mass(shear_path):
     assert np.abs(back.external).max() > 0  # the forcing energy is there
 
 
+def test_step_energies_include_the_forcing(shear_path):
+    """The H by which each string step picks its saddle and tangents (computed per
+    image from each block's forces, PathString._energies_block) is the file's H of the
+    same state: F_h + sum m phi + sum |P|^2/2m, the forcing energy of every image
+    included (1e-12; numpy's kinetic energy here)."""
+    from pyworkflow.string import PathString
+
+    sc, su = shear_path["scene"], shear_path["setup"]
+    back = pathfile.read(shear_path["file"])
+    from dataclasses import replace
+
+    ps = PathString(su.flow, back.mass, back.momentum, replace(sc.path, dt=float(back.dt)), back.free_energy[0],
+                    back.free_energy[-1], back.external[0], back.external[-1])
+    step = ps.step()
+    scale = np.abs(back.energy).max()
+    np.testing.assert_allclose(step.H, back.energy, rtol=0, atol=1e-12 * scale)
+    kin = 0.5 * np.sum(np.sum(back.momentum**2, axis=2) / back.mass, axis=1)
+    np.testing.assert_allclose(step.H - step.F - kin, back.external, rtol=0, atol=1e-12 * scale)
+    assert np.ptp(back.external) > 1e-6 * scale  # the images' forcing energies differ
+
+
 def test_c0_shear_scene_gives_the_no_shear_path(tmp_path):
     """A [shear] table with c = 0 gives the path of the same scene without it: same
     barrier and energies after the same iterations, to 1e-8 relative.  The droplet of a
