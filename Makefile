@@ -39,9 +39,10 @@ demo-lmp: install
 test: install
 	$(VENV)/bin/pytest -q tests
 
+# Benchmarks (analysis/PERF.md); BENCH=--scenes adds every scene's converged run (~15 min).
 bench: install
 	$(VPY) analysis/bench_pair.py
-	$(VPY) analysis/bench_path.py
+	$(VPY) analysis/bench_path.py $(BENCH)
 
 # Mutation check (not in CI): plants each bug of analysis/mutations.toml in a temporary
 # copy and runs its mapped tests; fails if one survives.  ARGS=--all: the whole suite.

@@ -12,9 +12,9 @@ measured in the same run):
    peak memory per particle-image (resident set of a fresh process for each size);
 3. 1 against 2 MPI ranks (``mpirun -np 2``, images split over the ranks);
 4. time to a converged path, explicit and Anderson steppers, for the main-job scene
-   (``--scenes``: every scene in inputs/scenes/, several minutes each for the large
-   ones), counted also in "image sweeps" = wall time / the LAMMPS time of one sweep of
-   K-2 images.
+   (``--scenes``: also every other scene in inputs/scenes/ with its default stepper,
+   about 15 minutes in all, most of it droplet-2d), counted also in "image sweeps" =
+   wall time / the LAMMPS time of one sweep of K-2 images.
 
 Usage:  PYTHONPATH=. .venv/bin/python analysis/bench_path.py [--quick] [--scenes]
 (``make bench`` runs it after bench_pair.py).  Run it on an idle machine: another
@@ -145,7 +145,7 @@ def table_scaling(quick):
     return rows
 
 
-def table_ranks():
+def table_ranks(repeat=3):
     print("Table 3. 1 against 2 MPI ranks, main-job scene, one string iteration")
     mpirun = Path(sys.executable).parent / "mpirun"
     code = ("import sys; sys.path.insert(0, %r); from analysis.bench_path import iteration_time, scene_text; "
@@ -153,18 +153,22 @@ def table_ranks():
             "w, l = iteration_time(sc, 20); ws, ls = iteration_time(sc, 20, stepper=True); "
             "c = parallel.world(); print('RES', c.size, w, l, ws, ls) if c.root else None") % str(ROOT)
     out = {}
-    for np_ in (1, 2):
-        cmd = [sys.executable, "-c", code] if np_ == 1 else [str(mpirun), "-np", "2", sys.executable, "-c", code]
-        r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
-        line = [x for x in r.stdout.splitlines() if x.startswith("RES")]
-        if not line:
-            print(f"  {np_} rank(s): failed: {r.stderr[-500:]}")
-            return out
-        _, size, w, lam, ws, ls = line[0].split()
-        out[np_] = (float(w), float(ws))
-        print(f"  {np_} rank(s): step {float(w) * 1e3:.2f} ms (LAMMPS on rank 0 {float(lam) * 1e3:.2f} ms); "
-              f"whole iteration with the Anderson stepper {float(ws) * 1e3:.2f} ms", flush=True)
+    for rep in range(repeat):  # 1 and 2 ranks alternately; the minimum of each (noise)
+        for np_ in (1, 2):
+            cmd = [sys.executable, "-c", code] if np_ == 1 else [str(mpirun), "-np", "2", sys.executable, "-c", code]
+            r = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+            line = [x for x in r.stdout.splitlines() if x.startswith("RES")]
+            if not line:
+                print(f"  {np_} rank(s): failed: {r.stderr[-500:]}")
+                return out
+            _, size, w, lam, ws, ls = line[0].split()
+            old = out.get(np_, (np.inf, np.inf))
+            out[np_] = (min(old[0], float(w)), min(old[1], float(ws)))
+            print(f"  {np_} rank(s): step {float(w) * 1e3:.2f} ms (LAMMPS on rank 0 {float(lam) * 1e3:.2f} ms); "
+                  f"whole iteration with the Anderson stepper {float(ws) * 1e3:.2f} ms", flush=True)
     if 1 in out and 2 in out:
+        print(f"  minimum of {repeat}: 1 rank step {out[1][0] * 1e3:.2f}, iteration {out[1][1] * 1e3:.2f} ms; "
+              f"2 ranks step {out[2][0] * 1e3:.2f}, iteration {out[2][1] * 1e3:.2f} ms")
         print(f"  speed-up on 2 ranks: step {out[1][0] / out[2][0]:.2f}x, whole iteration "
               f"{out[1][1] / out[2][1]:.2f}x (goal >= 1.8x)")
     return out
@@ -175,10 +179,12 @@ def table_converged(paths):
     print("| scene | stepper | iterations | barrier | wall [s] | LAMMPS [s] | image sweeps |")
     print("|---|---|---|---|---|---|---|")
     rows = []
-    for p in paths:
-        for stepper in ("explicit", "anderson"):
+    for p in paths:  # the main scene with both steppers, the others with their default
+        for stepper in (("explicit", "anderson") if Path(p) == MAIN else ("auto",)):
             text = Path(p).read_text()
-            if "stepper =" in text:
+            if stepper == "auto":
+                pass
+            elif "stepper =" in text:
                 text = re.sub(r"(?m)^stepper = .*$", f'stepper = "{stepper}"', text)
             else:
                 text = text.replace("[path]\n", f'[path]\nstepper = "{stepper}"\n')
@@ -192,6 +198,10 @@ def table_converged(paths):
                 lam = su.engine.lammps_time - l0
                 su.close()
             _, l_sweep = iteration_time(sc, 3)
+            if stepper == "auto":
+                from pyworkflow.stepper import kind_of
+
+                stepper = f"{kind_of(sc)} (default)"
             rows.append(dict(scene=sc.name, stepper=stepper, iterations=st.iteration, barrier=st.barrier,
                              wall=wall, lammps=lam, sweeps=wall / l_sweep, converged=st.converged))
             print(f"| {sc.name} | {stepper} | {st.iteration}{'' if st.converged else ' (not converged)'} | "

@@ -350,9 +350,10 @@ def _pack(M, P, lo=1, hi=-1):
 
 def advance(st: PathString, stepper):
     """One iteration of the string: G(x) by :meth:`PathString.step`, then the stepper's
-    next iterate from x and G(x), each process on its block of images (``st.own``),
-    the blocks gathered at the end.  Returns (the step's StringStep, x: the interior
-    images of this process's block before it, :func:`_pack`, for :func:`_restore`)."""
+    next iterate from x and G(x), each process on its block of images (``st.own``;
+    with the Anderson stepper the blocks stay with their processes until
+    :meth:`PathString.whole`).  Returns (the step's StringStep, x: the interior images
+    of this process's block before it, :func:`_pack`, for :func:`_restore`)."""
     lo, hi = st.own  # this process's block of the interior images (all when serial)
     x_prev = _pack(st.M, st.P, lo, hi)
     if stepper.name == "explicit":

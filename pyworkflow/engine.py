@@ -33,9 +33,11 @@ implementations:
 
 :class:`FixedEngine` is the serial one (one process, one LAMMPS instance);
 :class:`DistributedEngine` splits the images over the ranks of ``mpirun`` (one LAMMPS
-instance per rank on MPI_COMM_SELF; images in contiguous blocks, results gathered on
-every rank, so the string is replicated bit for bit).  :func:`make_engine` picks one
-from the run context; callers never branch on it.
+instance per rank on MPI_COMM_SELF; images in contiguous blocks: ``map_images`` and
+``evaluate_images`` gather the results on every rank, ``local`` evaluates this rank's
+block alone, which is what the string's iteration uses, :meth:`pyworkflow.flow.Flow.
+evaluate_block`).  :func:`make_engine` picks one from the run context; callers never
+branch on it.
 
 :meth:`FixedEngine.evaluate_images` maps this over a stack of images; an
 implementation that splits images over MPI ranks (one LAMMPS instance per group)
@@ -370,9 +372,11 @@ def _gather(ctx, obj, n):
 class DistributedEngine:
     """Images split over the ranks of ``ctx`` (mpirun): each rank owns a
     :class:`FixedEngine` (``local``, on MPI_COMM_SELF) for its contiguous block of
-    images (:func:`pyworkflow.parallel.block`); results are gathered on every rank.
-    Each image is evaluated exactly as the serial engine does (same LAMMPS computation
-    on one rank), so the gathered results equal the serial ones bit for bit."""
+    images (:func:`pyworkflow.parallel.block`); :meth:`map_images` gathers the results
+    on every rank (the string's iteration uses ``local`` on its block and gathers only
+    per-image numbers, :class:`pyworkflow.string.PathString`).  Each image is evaluated
+    exactly as the serial engine does (same LAMMPS computation on one rank), so the
+    results equal the serial ones bit for bit."""
 
     def __init__(self, ctx, box, positions, pair: PairSettings, forcing=None, images: int = 1):
         from mpi4py import MPI

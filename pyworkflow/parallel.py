@@ -62,29 +62,34 @@ class Context:
     def parallel(self) -> bool:
         return self.size > 1
 
+    def _layout(self, n: int, row: int):
+        """(counts, displacements) of the :func:`block` split of n rows of ``row``
+        entries (cached: the collectives of one iteration reuse a few)."""
+        cache = self.__dict__.setdefault("_layouts", {})
+        key = (n, row)
+        if key not in cache:
+            counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
+            displ = [0]
+            for c in counts[:-1]:
+                displ.append(displ[-1] + c)
+            cache[key] = (counts, displ)
+        return cache[key]
+
     def any(self, flag: bool) -> bool:
         """True on every rank when ``flag`` is true on any (a collective in parallel)."""
         if not self.parallel:
             return bool(flag)
         from mpi4py import MPI
 
-        return bool(self.comm.allreduce(1 if flag else 0, op=MPI.MAX))
-
-    def agree_signal(self, signum):
-        """The signal received by any rank (the largest number), or None: every rank
-        gets the same answer, so that all stop at the same iteration."""
-        if not self.parallel:
-            return signum
-        from mpi4py import MPI
-
-        s = self.comm.allreduce(int(signum) if signum is not None else 0, op=MPI.MAX)
-        return s or None
+        v = np.array([1 if flag else 0], dtype=np.int64)
+        self.comm.Allreduce(MPI.IN_PLACE, v, op=MPI.MAX)
+        return bool(v[0])
 
     def agree(self, signum, flag: bool):
-        """(:meth:`agree_signal`, :meth:`any` of ``flag``) in one collective: the
-        driver's "stop" and "write a checkpoint now" (due by the clock, which the ranks
-        read at different moments), which every rank must take together (a checkpoint
-        gathers the stepper's history)."""
+        """(the signal received by any rank (the largest number) or None, :meth:`any` of
+        ``flag``) in one collective: the driver's "stop" and "write a checkpoint now"
+        (due by the clock, which the ranks read at different moments), which every rank
+        must take together (a checkpoint gathers the string and the stepper's history)."""
         if not self.parallel:
             return signum, bool(flag)
         from mpi4py import MPI
@@ -105,8 +110,7 @@ class Context:
         from mpi4py import MPI
 
         row = int(np.prod(local.shape[1:], dtype=int))
-        counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
-        displ = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+        counts, displ = self._layout(n, row)
         out = np.empty((n,) + local.shape[1:], dtype=float)
         t = time.perf_counter()
         self.comm.Allgatherv([local, MPI.DOUBLE], [out, counts, displ, MPI.DOUBLE])
@@ -125,9 +129,7 @@ class Context:
         if not (full.flags.c_contiguous and full.dtype == np.float64):
             raise ValueError("allgather_into needs a C-contiguous float64 array")
         n = len(full)
-        row = int(np.prod(full.shape[1:], dtype=int))
-        counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
-        displ = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+        counts, displ = self._layout(n, int(np.prod(full.shape[1:], dtype=int)))
         t = time.perf_counter()
         self.comm.Allgatherv(MPI.IN_PLACE, [full, counts, displ, MPI.DOUBLE])
         self.comm_time += time.perf_counter() - t
@@ -141,9 +143,7 @@ class Context:
             return local
         from mpi4py import MPI
 
-        row = int(np.prod(local.shape[1:], dtype=int))
-        counts = [(block(n, self.size, r)[1] - block(n, self.size, r)[0]) * row for r in range(self.size)]
-        displ = np.concatenate([[0], np.cumsum(counts)[:-1]]).tolist()
+        counts, displ = self._layout(n, int(np.prod(local.shape[1:], dtype=int)))
         out = np.empty((n,) + local.shape[1:], dtype=float) if self.root else None
         t = time.perf_counter()
         self.comm.Gatherv([local, MPI.DOUBLE], [out, counts, displ, MPI.DOUBLE] if self.root else None,

@@ -25,6 +25,15 @@ The state stays equivalent to the fields: masses and momenta are updated by rema
 field increments only (linear), never re-interpolated, and reparametrization takes
 convex (linear) or partition-of-unity (cubic) combinations of images, so the total
 mass of every image is conserved to round-off.
+
+Under ``mpirun`` each process owns a contiguous block of the interior images
+(:attr:`PathString.own`) and does steps 1, 3 and its part of 5 on it: the images next
+to the block come from the neighbouring processes, the per-image energies, residuals
+and arc-length segments are gathered (small), and the whole string only where an image
+is interpolated from beyond its block's neighbours (:meth:`PathString.
+_reparametrize_blocks`), for a checkpoint or the result (:meth:`PathString.whole`).
+Each image's sums are taken in one fixed order (:mod:`pyworkflow.native`), so every
+process computes every number of a serial run bit for bit.
 """
 
 from __future__ import annotations
@@ -71,8 +80,8 @@ class PathString:
         self.climbing = False  # switched on by the driver (see PathSettings.climb_*)
         self.climb_prev = None  # k* of the previous iteration (step 2)
         # under mpirun each process updates its block [lo, hi) of the interior images
-        # (forces, rates, tangents, projections) and the blocks are gathered before the
-        # reparametrization: the run context of the flow's engine (serial: all of them)
+        # (forces, rates, tangents, projections, its images of the reparametrization);
+        # the run context is the flow's engine's (serial: one block of all of them)
         from .parallel import SERIAL, block
 
         self.ctx = getattr(flow.engine, "ctx", SERIAL)
@@ -173,16 +182,20 @@ class PathString:
         c, r, size = self.ctx.comm, self.ctx.rank, self.ctx.size
         lo, hi = self.own
         n, q = self.M.shape[1], self.P[0].size
-        send, recv = np.empty(n + q), np.empty(n + q)
-        left = r - 1 if r > 0 else MPI.PROC_NULL
-        right = r + 1 if r < size - 1 else MPI.PROC_NULL
-        for out, dest, into, source in ((hi - 1, right, lo - 1, left), (lo, left, hi, right)):
-            send[:n] = self.M[out]
-            send[n:] = self.P[out].ravel()
-            c.Sendrecv([send, MPI.DOUBLE], dest=dest, recvbuf=[recv, MPI.DOUBLE], source=source)
-            if source != MPI.PROC_NULL:
-                self.M[into] = recv[:n]
-                self.P[into] = recv[n:].reshape(self.P[into].shape)
+        buf = np.empty((4, n + q))  # sends: first, last image; receives: lo-1, hi
+        reqs = []
+        for i, (img, peer, tag_out) in enumerate(((lo, r - 1, 0), (hi - 1, r + 1, 1))):
+            if 0 <= peer < size:
+                buf[i, :n] = self.M[img]
+                buf[i, n:] = self.P[img].ravel()
+                reqs.append(c.Isend([buf[i], MPI.DOUBLE], dest=peer, tag=tag_out))
+                # the neighbour's image next to this block comes with the other tag
+                reqs.append(c.Irecv([buf[2 + i], MPI.DOUBLE], source=peer, tag=1 - tag_out))
+        MPI.Request.Waitall(reqs)
+        for i, (img, peer) in enumerate(((lo - 1, r - 1), (hi, r + 1))):
+            if 0 <= peer < size:
+                self.M[img] = buf[2 + i, :n]
+                self.P[img] = buf[2 + i, n:].reshape(self.P[img].shape)
 
     def _reparametrize_blocks(self, fixed, res):
         """The reparametrization of this process's block after the update, without
@@ -209,13 +222,14 @@ class PathString:
         allv = ctx.allgather(loc, K - 2)
         s = np.concatenate([[0.0], np.cumsum(np.concatenate([allv[:, 1], allv[-1:, 2]]))])
         src = self.sources(s, fixed)[1:-1]  # of the interior images
-        from .parallel import block
+        if not hasattr(self, "_reach"):  # the images each interior image's block holds
+            from .parallel import block
 
-        bounds = [block(K - 2, ctx.size, r) for r in range(ctx.size)]
-        blo = np.concatenate([np.full(b - a, 1 + a) for a, b in bounds])  # each image's block
-        bhi = np.concatenate([np.full(b - a, 1 + b) for a, b in bounds])
-        moved = src >= 0
-        if np.any(moved & ((src < blo - 1) | (src + 1 > bhi))):
+            bounds = [block(K - 2, ctx.size, r) for r in range(ctx.size)]
+            self._reach = (np.concatenate([np.full(b - a, a) for a, b in bounds]),  # lo - 1
+                           np.concatenate([np.full(b - a, b) for a, b in bounds]))  # hi - 1
+        first, last = self._reach
+        if np.any((src >= 0) & ((src < first) | (src > last))):
             self.share()  # an image comes from beyond its neighbours: the whole string
         self.reparametrize(fixed=fixed, rows=self.own, s=s)
         return allv[:, 0]
@@ -280,8 +294,9 @@ class PathString:
         """One plain iteration X -> G(X) of the whole string.  Under mpirun each process
         computes and reparametrizes its block (:attr:`own`,
         :meth:`_reparametrize_blocks`), and the blocks are gathered at the end;
-        ``share=False``: not gathered, the other blocks' images are left stale for the
-        caller's :meth:`share` (the driver's stepper works on the block first)."""
+        ``share=False``: not gathered, the other blocks' images are left stale
+        (:attr:`stale`) until :meth:`whole` (the driver's stepper works on the block,
+        and the next step needs only the images next to it)."""
         fl = self.flow
         lo, hi = self.own  # this process's interior images (all of them when serial)
         if self.stale:  # the tangents need the images next to the block

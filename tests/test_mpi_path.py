@@ -34,7 +34,8 @@ def test_serial_context_is_the_identity():
     c = Context()
     a = np.arange(12.0).reshape(3, 4)
     assert c.allgather(a, 3) is not None and np.array_equal(c.allgather(a, 3), a)
-    assert c.any(False) is False and c.any(True) is True and c.agree_signal(None) is None
+    assert c.any(False) is False and c.any(True) is True
+    assert c.agree(None, False) == (None, False) and c.agree(15, True) == (15, True)
 
 
 @pytest.mark.skipif(not os.path.exists(MPIRUN), reason="the mpich wheel's mpirun is missing")
