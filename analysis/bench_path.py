@@ -69,8 +69,9 @@ def iteration_time(sc, iters=10, stepper=False):
         A, B = endpoints.for_scene(sc)
         (mA, PA), (mB, PB) = A.initial(sc, su.geometry), B.initial(sc, su.geometry)
         M, P = linear_string(mA, PA, mB, PB, sc.path.images)
-        fe = su.flow.forces(M[[0, -1]], P[[0, -1]]).free_energy
-        st = PathString(su.flow, M, P, sc.path, *fe)
+        fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
+        ext = (None, None) if fend.external is None else tuple(fend.external)  # [shear]
+        st = PathString(su.flow, M, P, sc.path, *fend.free_energy, *ext)
         if stepper:
             sp = driver.make_path_stepper(su, sc, st)
             for _ in range(sc.path.anderson_memory + 2):  # a full history
