@@ -144,17 +144,22 @@ class Flow:
         gathers them (:meth:`pyworkflow.engine.DistributedEngine.map_images`)."""
         return self.engine.map_images(self._evaluate_block, M, P)
 
-    def evaluate_block(self, M, P):
+    def evaluate_block(self, M, P, after_forces=None):
         """:meth:`evaluate` of the images ``M``, ``P`` by this process alone (its block of
-        a string under mpirun; nothing gathered)."""
-        return self._evaluate_block(M, P)
-
-    def _evaluate_block(self, M, P):
+        a string under mpirun; nothing gathered).  ``after_forces(fr)``, if given, is
+        called between the forces and the rates (the string starts a gather there) and
+        its result is returned last."""
         fr = self.engine.local.evaluate_images(M, P, want_mu=self.chemical)
+        token = None if after_forces is None else after_forces(fr)
         if len(M) == 0:
             z = np.zeros((0,) + M.shape[1:])
-            return fr, z, np.zeros((0,) + P.shape[1:]), np.zeros((0,) + P.shape[1:])
-        return (fr,) + self.rate_parts(M, P, fr)
+            parts = (z, np.zeros((0,) + P.shape[1:]), np.zeros((0,) + P.shape[1:]))
+        else:
+            parts = self.rate_parts(M, P, fr)
+        return (fr,) + parts + (token,)
+
+    def _evaluate_block(self, M, P):
+        return self.evaluate_block(M, P)[:4]
 
     @staticmethod
     def combine(dm_odd, dP_odd, dP_even, sign):

@@ -118,6 +118,27 @@ class Context:
         return out
 
 
+    def iallgather(self, local: np.ndarray, n: int):
+        """:meth:`allgather` started without waiting: returns a callable that waits and
+        returns the gathered array (the caller does other work in between, which
+        absorbs the ranks' differences in arriving here)."""
+        local = np.ascontiguousarray(local, dtype=float)
+        if not self.parallel:
+            return lambda: local
+        from mpi4py import MPI
+
+        counts, displ = self._layout(n, int(np.prod(local.shape[1:], dtype=int)))
+        out = np.empty((n,) + local.shape[1:], dtype=float)
+        req = self.comm.Iallgatherv([local, MPI.DOUBLE], [out, counts, displ, MPI.DOUBLE])
+
+        def wait(req=req, local=local, out=out):  # (local and out live until the wait)
+            t = time.perf_counter()
+            req.Wait()
+            self.comm_time += time.perf_counter() - t
+            return out
+
+        return wait
+
     def allgather_into(self, full: np.ndarray):
         """Fill a C-contiguous float64 array (n, ...) in place on every rank: each rank's
         rows [lo, hi) (its :func:`block` of n) are already set and sent to all the

@@ -119,11 +119,13 @@ class Anderson:
         return self.layout if self.layout is not None else (1, size, 0)
 
     def _sum_images(self, parts):
-        """Per-image values (K, c) of this process -> their sums over all images of
-        the string (c,), the same bits on every process and in a serial run."""
+        """Per-image values (K, c) of this process -> a callable that returns their
+        sums over all images of the string (c,), the same bits on every process and in
+        a serial run (under mpirun the gather runs until it is called)."""
         if self._parallel:
-            parts = self.ctx.allgather(parts, self.images)
-        return parts.sum(axis=0)
+            wait = self.ctx.iallgather(parts, self.images)
+            return lambda: wait().sum(axis=0)
+        return lambda: parts.sum(axis=0)
 
     def _rows(self):
         """Indices of the filled rows, oldest first."""
@@ -210,8 +212,9 @@ class Anderson:
         """Everything the iteration sums over entries, in one pass over the history and
         one gather: |f|^2 and, with the new difference ``df`` written into the row it
         will take (``self._pos``), the products of every filled row with f and df
-        (the right-hand side and the new row of the Gram matrix).  Returns (|f|^2, rows
-        (k,) or None, rhs (k,), col (k,))."""
+        (the right-hand side and the new row of the Gram matrix).  Returns a callable
+        that returns (|f|^2, rows (k,) or None, rhs (k,), col (k,)) (the gather runs
+        until then)."""
         K, n, nd = self._layout(fw.size)
         parts = [native.hdots(fw[None], 1, K, n, nd, fw, fw)[0, :, :1]]  # (K, 1)
         rows = None
@@ -220,11 +223,16 @@ class Anderson:
             rows = np.arange(k)
             d = native.hdots(self._dF, k, K, n, nd, fw, df)  # (k, K, 2): rows . f, rows . df
             parts.append(d.transpose(1, 0, 2).reshape(K, 2 * k))
-        tot = self._sum_images(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0])
-        if rows is None:
-            return float(tot[0]), None, None, None
-        pair = tot[1:].reshape(len(rows), 2)
-        return float(tot[0]), rows, pair[:, 0], pair[:, 1]
+        total = self._sum_images(np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0])
+
+        def finish():
+            tot = total()
+            if rows is None:
+                return float(tot[0]), None, None, None
+            pair = tot[1:].reshape(len(rows), 2)
+            return float(tot[0]), rows, pair[:, 0], pair[:, 1]
+
+        return finish
 
     def next(self, x, gx, key=None):
         self.calls += 1
@@ -240,9 +248,12 @@ class Anderson:
                 self._dF = np.zeros((self.m, fw.size))
                 self._dG = np.zeros((self.m, gx.size))
             np.subtract(fw, self._last[0], out=self._dF[i])
-            np.subtract(gx, self._last[1], out=self._dG[i])
             df = self._dF[i]
-        ff, rows, rhs, col = self._sums(fw, df)
+        sums = self._sums(fw, df)
+        if df is not None:  # (while the sums are gathered)
+            np.subtract(gx, self._last[1], out=self._dG[i])
+        last = (fw, gx.copy())
+        ff, rows, rhs, col = sums()
         fn = float(np.sqrt(ff))
         if key != self._key or not np.isfinite(fn) or fn > self.restart_factor * self._best:
             if self._last is not None:
@@ -265,7 +276,7 @@ class Anderson:
             self._pos = (i + 1) % self.m
             self._A[i, : self._k] = col
             self._A[: self._k, i] = col
-        self._last = (fw, gx.copy())
+        self._last = last
         if self._k == 0:
             return gx
         k = self._k

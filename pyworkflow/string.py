@@ -177,6 +177,11 @@ class PathString:
         """Exchange the images next to the blocks with the neighbouring processes: this
         process receives image lo-1 (the last of the block before) and image hi (the
         first of the block after); every block must hold an image."""
+        self._halo_start()()
+
+    def _halo_start(self):
+        """:meth:`_halo` started: returns the callable that waits for it (the caller may
+        work on its own block in between, not on images lo-1 and hi)."""
         from mpi4py import MPI
 
         c, r, size = self.ctx.comm, self.ctx.rank, self.ctx.size
@@ -191,11 +196,15 @@ class PathString:
                 reqs.append(c.Isend([buf[i], MPI.DOUBLE], dest=peer, tag=tag_out))
                 # the neighbour's image next to this block comes with the other tag
                 reqs.append(c.Irecv([buf[2 + i], MPI.DOUBLE], source=peer, tag=1 - tag_out))
-        MPI.Request.Waitall(reqs)
-        for i, (img, peer) in enumerate(((lo - 1, r - 1), (hi, r + 1))):
-            if 0 <= peer < size:
-                self.M[img] = buf[2 + i, :n]
-                self.P[img] = buf[2 + i, n:].reshape(self.P[img].shape)
+
+        def finish():
+            MPI.Request.Waitall(reqs)
+            for i, (img, peer) in enumerate(((lo - 1, r - 1), (hi, r + 1))):
+                if 0 <= peer < size:
+                    self.M[img] = buf[2 + i, :n]
+                    self.P[img] = buf[2 + i, n:].reshape(self.P[img].shape)
+
+        return finish
 
     def _reparametrize_blocks(self, fixed, res):
         """The reparametrization of this process's block after the update, without
@@ -253,16 +262,22 @@ class PathString:
         fr = self.flow.forces(self.M[1:-1], self.P[1:-1])
         return (fr,) + self.energies(fr)
 
-    def _energies_block(self, fr, lo, hi):
-        """(H, F_h, Phi) of all K images from the forces ``fr`` of this process's block
-        [lo, hi): free energies, kinetic energies and forcing energies of the blocks
-        gathered (one small collective); the same values as :meth:`energies`."""
-        forced = fr.external is not None
+    def _energies_start(self, fr, lo, hi):
+        """Start the gather of this block's per-image energies (free, kinetic, forcing)
+        from its forces ``fr``; :meth:`_energies_block` finishes it."""
         loc = np.empty((hi - lo, 3))
         loc[:, 0] = fr.free_energy
         loc[:, 1] = self.flow.kinetic(self.M[lo:hi], self.P[lo:hi])
-        loc[:, 2] = fr.external if forced else 0.0
-        allv = self.ctx.allgather(loc, self.K - 2)
+        loc[:, 2] = fr.external if fr.external is not None else 0.0
+        return self.ctx.iallgather(loc, self.K - 2)
+
+    def _energies_block(self, fr, lo, hi, pending=None):
+        """(H, F_h, Phi) of all K images from the forces ``fr`` of this process's block
+        [lo, hi): free energies, kinetic energies and forcing energies of the blocks
+        gathered (one small collective, ``pending`` if :meth:`_energies_start` began
+        it); the same values as :meth:`energies`."""
+        forced = fr.external is not None
+        allv = (pending or self._energies_start(fr, lo, hi))()
         F = np.concatenate([[self.F_end[0]], allv[:, 0], [self.F_end[1]]])
         ends = self.flow.kinetic(self.M[[0, -1]], self.P[[0, -1]])
         H = F + np.concatenate([[ends[0]], allv[:, 1], [ends[1]]])
@@ -299,13 +314,19 @@ class PathString:
         and the next step needs only the images next to it)."""
         fl = self.flow
         lo, hi = self.own  # this process's interior images (all of them when serial)
+        halo = None
         if self.stale:  # the tangents need the images next to the block
             if self.K - 2 < self.ctx.size:
                 self.whole()
-            else:
-                self._halo()
-        fr, *parts = fl.evaluate_block(self.M[lo:hi], self.P[lo:hi])
-        H, F, Phi = self._energies_block(fr, lo, hi)
+            else:  # exchanged while this block's forces and rates are computed
+                halo = self._halo_start()
+        # the energies' gather starts between the forces and the rates: the rates'
+        # time absorbs the ranks' differences in LAMMPS time
+        fr, *parts, pending = fl.evaluate_block(self.M[lo:hi], self.P[lo:hi],
+                                                lambda f: self._energies_start(f, lo, hi))
+        H, F, Phi = self._energies_block(fr, lo, hi, pending)
+        if halo is not None:
+            halo()
         inner = slice(1, self.K - 1)
         ks = int(np.argmax(H[inner])) + 1
         climbing = bool(self.s.climb and self.climbing)
