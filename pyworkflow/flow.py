@@ -142,7 +142,7 @@ class Flow:
         """Forces of K images and their rate parts: (ImageForces, dm_odd, dP_odd, dP_even).
         Each process evaluates its block of the images (forces and rates), the engine
         gathers them (:meth:`pyworkflow.engine.DistributedEngine.map_images`)."""
-        return self.engine.map_images(self._evaluate_block, M, P)
+        return self.engine.map_images(lambda m, p: self.evaluate_block(m, p)[:4], M, P)
 
     def evaluate_block(self, M, P, after_forces=None):
         """:meth:`evaluate` of the images ``M``, ``P`` by this process alone (its block of
@@ -157,9 +157,6 @@ class Flow:
         else:
             parts = self.rate_parts(M, P, fr)
         return (fr,) + parts + (token,)
-
-    def _evaluate_block(self, M, P):
-        return self.evaluate_block(M, P)[:4]
 
     @staticmethod
     def combine(dm_odd, dP_odd, dP_even, sign):

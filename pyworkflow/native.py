@@ -193,7 +193,7 @@ def hcomb(H, m, gamma, g):
     return out
 
 
-def _ptr(a, kind=None):
+def _ptr(a):
     """The address of a numpy array's data (the caller keeps the array alive)."""
     return a.ctypes.data
 

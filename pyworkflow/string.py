@@ -87,6 +87,10 @@ class PathString:
         self.ctx = getattr(flow.engine, "ctx", SERIAL)
         lo, hi = block(self.K - 2, self.ctx.size, self.ctx.rank)
         self.own = (1 + lo, 1 + hi)
+        # per interior image, the first and last image its block holds with the halo
+        bounds = [block(self.K - 2, self.ctx.size, r) for r in range(self.ctx.size)]
+        self._reach = (np.concatenate([np.full(b - a, a) for a, b in bounds]),  # lo - 1
+                       np.concatenate([np.full(b - a, b) for a, b in bounds]))  # hi
         self.stale = False  # True: only the own block (and the endpoints) are current
 
     # -- geometry of the string ------------------------------------------------
@@ -231,12 +235,6 @@ class PathString:
         allv = ctx.allgather(loc, K - 2)
         s = np.concatenate([[0.0], np.cumsum(np.concatenate([allv[:, 1], allv[-1:, 2]]))])
         src = self.sources(s, fixed)[1:-1]  # of the interior images
-        if not hasattr(self, "_reach"):  # the images each interior image's block holds
-            from .parallel import block
-
-            bounds = [block(K - 2, ctx.size, r) for r in range(ctx.size)]
-            self._reach = (np.concatenate([np.full(b - a, a) for a, b in bounds]),  # lo - 1
-                           np.concatenate([np.full(b - a, b) for a, b in bounds]))  # hi - 1
         first, last = self._reach
         if np.any((src >= 0) & ((src < first) | (src > last))):
             self.share()  # an image comes from beyond its neighbours: the whole string
@@ -296,13 +294,8 @@ class PathString:
         if not self.ctx.parallel:
             return extra
         ctx = self.ctx
-        if self.M.flags.c_contiguous and self.P.flags.c_contiguous:
-            ctx.allgather_into(self.M[1:-1])  # the interior rows of a C array: contiguous
-            ctx.allgather_into(self.P[1:-1])
-        else:  # pragma: no cover - the string's own arrays are C-contiguous
-            lo, hi = self.own
-            self.M[1:-1] = ctx.allgather(self.M[lo:hi], self.K - 2)
-            self.P[1:-1] = ctx.allgather(self.P[lo:hi], self.K - 2)
+        ctx.allgather_into(self.M[1:-1])  # the interior rows of the C arrays: contiguous
+        ctx.allgather_into(self.P[1:-1])
         return None if extra is None else ctx.allgather(extra, self.K - 2)
 
     def step(self, share: bool = True) -> StringStep:
