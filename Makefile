@@ -3,7 +3,7 @@ PY      ?= python3
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 DEPS    := "lammps[mpi]==2025.7.22.4.0" mpich mpi4py numpy scipy h5py matplotlib tqdm threadpoolctl \
-           pytest hypothesis MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja
+           pytest hypothesis mpmath MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja
 STAMP   := $(VENV)/.deps-stamp
 SOURCES := $(wildcard lammps_plugin/*.cpp lammps_plugin/*.h lammps_plugin/CMakeLists.txt \
            pyworkflow/*.py) pyproject.toml

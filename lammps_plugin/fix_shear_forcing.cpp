@@ -156,6 +156,12 @@ void FixShearForcing::check_box()
 void FixShearForcing::init()
 {
   check_box();
+  // under rRESPA forces are computed and integrated per level through
+  // post_force_respa(), which this fix does not implement: it would add no force at all
+  if (update->whichflag == 1 && update->integrate_style &&
+      utils::strmatch(update->integrate_style, "^respa"))
+    error->all(FLERR, "Fix shear/forcing {} does not support run_style respa (the forcing "
+                      "would not be applied): use run_style verlet", id);
   if (comm->me == 0) {
     // size of what the minimum image (x) and the two lower-layer copies (y) leave out
     const double lostx = std::exp(-0.25 * xprd * xprd / (eps1 * eps1));

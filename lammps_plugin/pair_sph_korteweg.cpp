@@ -63,21 +63,30 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   manybody_flag = 1;
   writedata = 1;    // write_data / write_coeff write the type pairs (no values)
   respa_enable = 0;
+  // the pair forces are not central, so sum_i r_i f_i (fdotr) is not the momentum flux:
+  // the virial is tallied pair by pair (see force_range, EVTALLY)
+  no_virial_fdotr_compute = 1;
 
   sigma = -1.0;
   kappa = -1.0;
   cut_global = -1.0;
   friction_flag = 0;
   kT = 0.0;
+  temp_T = -1.0;
   seed = 0;
+  noise_epoch = 0;
+  noise_last = -1;
+  warned_epoch = 0;
   split_flag = 0;
   taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
   pb = 0.0;
   stab = 0.0;
   nimages = 1;
+  pairuse_n = 0;
+  all_pairs = -1;
   wnorm = w0 = 0.0;
-  warned_energy = warned_min = 0;
+  warned_energy = warned_min = warned_cut = 0;
 
   nmax = 0;
   mimg = vimg = fcimg = ffimg = muimg = nullptr;
@@ -302,6 +311,8 @@ void PairSPHKorteweg::prepare_pairs()
 void PairSPHKorteweg::compute(int eflag, int vflag)
 {
   ev_init(eflag, vflag);
+  check_type_pairs();
+  noise_step();
   grow_peratom();
   if (nimages > 1 && nactive != 0.0) {
     compute_images();
@@ -310,7 +321,63 @@ void PairSPHKorteweg::compute(int eflag, int vflag)
     prepare_pairs();
     compute_serial_passes();
   }
-  if (vflag_fdotr) virial_fdotr_compute();
+}
+
+/* ----------------------------------------------------------------------
+   which listed pairs this style covers, once per run (init_one has been called
+   for the covered type pairs by then)
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::check_type_pairs()
+{
+  if (all_pairs >= 0) return;
+  all_pairs = 1;
+  const int nt = atom->ntypes;
+  if ((int) pairuse.size() != (nt + 1) * (nt + 1)) {
+    pairuse.assign((size_t) (nt + 1) * (nt + 1), 1);    // no init_one seen: cover all
+    pairuse_n = nt + 1;
+    return;
+  }
+  // a pair of two types that are both in the style but not covered (hybrid 'none')
+  for (int i = 1; i <= nt; i++)
+    for (int j = 1; j <= nt; j++)
+      if (pairuse[i * pairuse_n + i] && pairuse[j * pairuse_n + j] &&
+          !pairuse[i * pairuse_n + j])
+        all_pairs = 0;
+}
+
+/* ----------------------------------------------------------------------
+   the noise numbers are keyed by (seed, step, tags): a timestep that goes back
+   (reset_timestep) would draw the numbers of steps already run again, so the key
+   gets a new epoch instead (stock DPD styles draw from a stream that never repeats
+   either); the same step evaluated again (setup of the next run) keeps its numbers
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::noise_step()
+{
+  if (!(kT > 0.0) || !friction_flag || update->whichflag == 2 || nimages > 1) return;
+  const bigint step = update->ntimestep;
+  if (noise_last >= 0 && step < noise_last) {
+    noise_epoch++;
+    if (comm->me == 0 && !warned_epoch) {
+      error->warning(FLERR,
+                     "Pair sph/korteweg: the timestep went back from {} to {} "
+                     "(reset_timestep): the pair noise continues with fresh numbers (epoch "
+                     "{}) instead of repeating those of the steps already run",
+                     noise_last, step, noise_epoch);
+      warned_epoch = 1;
+    }
+  }
+  noise_last = step;
+}
+
+// the seed of the noise key: the user's seed in epoch 0, a hash of (seed, epoch) after
+// a backward timestep reset
+uint64_t PairSPHKorteweg::noise_seed() const
+{
+  const uint64_t s = (uint64_t) seed;
+  if (noise_epoch == 0) return s;
+  return splitmix64(s ^ splitmix64(0x5bd1e9955bd1e995ULL + (uint64_t) noise_epoch));
 }
 
 /* ----------------------------------------------------------------------
@@ -504,12 +571,15 @@ void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
     } else {
       const int *jlist = firstneigh[i];
       const int jnum = numneigh[i];
+      const int *type = atom->type;
+      const char *use = all_pairs ? nullptr : &pairuse[(size_t) type[i] * pairuse_n];
       bigint k = pair_first[ii];
       for (int jj = 0; jj < jnum; jj++) {
         const int j = jlist[jj] & NEIGHMASK;
         const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
         const double rsq = dx * dx + dy * dy + dz * dz;
         if (rsq >= cutsq_global) continue;
+        if (use && !use[type[j]]) continue;    // 'pair_coeff I J none' under hybrid
         const double w = kern.w(rsq);
         pair_j[k] = j;
         pair_w[k] = w;
@@ -690,7 +760,7 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
   const double alpha = 1.0, beta = dim + 2.0;
   const double sq_a = std::sqrt(alpha), sq_ab = std::sqrt(alpha + beta);
   const double noise_pref = NOISE ? std::sqrt(2.0 * kT / update->dt) : 0.0;
-  const uint64_t useed = (uint64_t) seed;
+  const uint64_t useed = noise_seed();
   const uint64_t step = (uint64_t) update->ntimestep;
   const uint64_t skey = step_key(useed, step);
   const int unoise = noise_uniform;
@@ -806,9 +876,13 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
         }
       }
       if (EVTALLY) {
-        // the tally of Pair::ev_tally_xyz (evdwl = ecoul = 0)
+        // the momentum flux of the pair: component (a, b) = r_b f_a is the flux of
+        // a-momentum through planes normal to b, so xy = y f_x is the shear stress of a
+        // flow u_x(y) (fix deform xy, Green-Kubo of pxy).  The pair forces are not
+        // central (friction's alpha term, the Korteweg h-term): Pair::ev_tally_xyz's
+        // x f_y would miss the alpha part of the viscous stress.  Diagonal as usual.
         const double v0 = dx * fx, v1 = dy * fy, v2 = dz * fz;
-        const double v3 = dx * fy, v4 = dx * fz, v5 = dy * fz;
+        const double v3 = dy * fx, v4 = dz * fx, v5 = dz * fy;
         if (vglobal) {
           const double s = NEWTON ? 1.0 : 0.5 * ((i < nlocal) + (j < nlocal));
           vir[0] += s * v0;
@@ -869,7 +943,11 @@ void PairSPHKorteweg::settings(int narg, char **arg)
   cut_global = -1.0;
   friction_flag = 0;
   kT = 0.0;
+  temp_T = -1.0;
   seed = 0;
+  noise_epoch = 0;
+  noise_last = -1;
+  warned_epoch = 0;
   split_flag = 0;
   taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
   noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
@@ -980,14 +1058,28 @@ void PairSPHKorteweg::settings(int narg, char **arg)
                    arg[iarg + 1], arg[iarg + 2]);
       have_etarho = 1;
       iarg += 3;
-    } else if (kw == "temp") {
-      need(iarg, 3, "temp");
-      kT = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      if (kT < 0.0)
-        error->all(FLERR, "Pair style sph/korteweg: noise temperature kT = {} must be >= 0",
-                   arg[iarg + 1]);
+    } else if (kw == "temp" || kw == "kt") {
+      // temp T: a temperature (k_B T = force->boltz T, as pair dpd and sdpd take it);
+      // kt E: the same noise with k_B T given as an energy (what 'temp' meant before 0.6)
+      const bool as_temp = kw == "temp";
+      const char *form = as_temp ? "temp T seed N" : "kt E seed N";
+      if (seen.find(as_temp ? " kt " : " temp ") != std::string::npos)
+        error->all(FLERR, "Pair style sph/korteweg: give the noise temperature once, with "
+                          "'temp T' (a temperature) or 'kt E' (an energy), not both");
+      need(iarg, 3, kw.c_str());
+      const double val = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
+      if (!(val >= 0.0) || !std::isfinite(val))
+        error->all(FLERR, "Pair style sph/korteweg: noise {} {} = {} must be finite and >= 0",
+                   as_temp ? "temperature" : "energy", as_temp ? "T" : "kT", arg[iarg + 1]);
+      if (as_temp) {
+        temp_T = val;
+        kT = force->boltz * val;    // again in init_style, with the units of the run
+      } else {
+        temp_T = -1.0;
+        kT = val;
+      }
       if (strcmp(arg[iarg + 2], "seed") != 0)
-        error->all(FLERR, "Pair style sph/korteweg: expected 'temp kT seed N', got '{}'",
+        error->all(FLERR, "Pair style sph/korteweg: expected '{}', got '{}'", form,
                    arg[iarg + 2]);
       seed = utils::inumeric(FLERR, arg[iarg + 3], false, lmp);
       if (seed <= 0)
@@ -1049,7 +1141,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     error->all(FLERR, "Pair style sph/korteweg: cutoff = {} must be larger than sigma = {}",
                cut_global, sigma);
   if (kT > 0.0 && !friction_flag)
-    error->all(FLERR, "Pair style sph/korteweg: noise (temp {}) needs friction: add 'eta'", kT);
+    error->all(FLERR, "Pair style sph/korteweg: noise (k_B T = {}) needs friction: add 'eta'", kT);
 
   if (friction_flag) {
     if (!have_etarho) {
@@ -1071,7 +1163,7 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     visc.r2 = er2;
     visc.etamin = eta1 < eta2 ? eta1 : eta2;
   }
-  warned_energy = warned_min = 0;
+  warned_energy = warned_min = warned_cut = 0;
 
   make_storage();
 }
@@ -1138,6 +1230,13 @@ void PairSPHKorteweg::init_style()
   if (comm->me == 0 && (offset_flag || tail_flag))
     error->warning(FLERR, "Pair style sph/korteweg: pair_modify shift and tail have no effect");
 
+  pairuse_n = atom->ntypes + 1;
+  pairuse.assign((size_t) pairuse_n * pairuse_n, 0);    // set by init_one
+  all_pairs = -1;
+  if (temp_T >= 0.0) kT = force->boltz * temp_T;    // 'temp T': units of the run
+  if (kT > 0.0 && !std::isfinite(std::sqrt(2.0 * kT)))
+    error->all(FLERR, "Pair style sph/korteweg: noise temperature k_B T = {} is not finite", kT);
+
   const int dim = domain->dimension;
   kern.init(dim, sigma, cut_global, taper_flag);
   wnorm = kern.c;
@@ -1157,6 +1256,15 @@ void PairSPHKorteweg::init_style()
 void PairSPHKorteweg::energy_warnings()
 {
   if (comm->me != 0) return;
+  if (cut_global < 2.0 * sigma && !warned_cut) {
+    error->warning(FLERR,
+                   "Pair style sph/korteweg: cutoff {} is below 2 sigma = {}: the kernel is cut "
+                   "where it still has {:.3g} of its peak, so the sums are a poor quadrature of "
+                   "the continuum (its moments and normalization are off; the pyworkflow scene "
+                   "checks refuse such a cutoff); use cutoff >= 2 sigma (default 3 sigma)",
+                   cut_global, 2.0 * sigma, std::exp(-cut_global * cut_global / (sigma * sigma)));
+    warned_cut = 1;
+  }
   const int minimizing = update->whichflag == 2;
   if (minimizing && friction_flag && !warned_min) {
     error->warning(FLERR, "Pair style sph/korteweg: friction{} off during minimization (the "
@@ -1180,8 +1288,11 @@ void PairSPHKorteweg::energy_warnings()
 
 /* ---------------------------------------------------------------------- */
 
-double PairSPHKorteweg::init_one(int, int)
+double PairSPHKorteweg::init_one(int i, int j)
 {
+  // called for the type pairs the style covers (all of them alone; under pair hybrid
+  // those mapped to it, not those set to 'none')
+  if (i < pairuse_n && j < pairuse_n) pairuse[i * pairuse_n + j] = pairuse[j * pairuse_n + i] = 1;
   return cut_global;
 }
 
@@ -1212,7 +1323,7 @@ void PairSPHKorteweg::read_restart(FILE *fp)
 void PairSPHKorteweg::write_restart_settings(FILE *fp)
 {
   // layout version, then the doubles and the ints in a fixed order
-  const int version = 2;    // 2: + stabilize (d[13])
+  const int version = 3;    // 2: + stabilize (d[13]); 3: + temp T, noise epoch and step
   const double d[14] = {sigma, kappa, cut_global, fe.A,      fe.rv,     fe.rl, fe.kT,
                         fe.a,  fe.b,  kT,         visc.eta1, visc.eta2, pb,    stab};
   const double dv[3] = {visc.r1, visc.r2, visc.etamin};
@@ -1223,6 +1334,9 @@ void PairSPHKorteweg::write_restart_settings(FILE *fp)
   fwrite(n, sizeof(int), 6, fp);
   fwrite(&offset_flag, sizeof(int), 1, fp);
   fwrite(&tail_flag, sizeof(int), 1, fp);
+  fwrite(&temp_T, sizeof(double), 1, fp);
+  fwrite(&noise_epoch, sizeof(int), 1, fp);
+  fwrite(&noise_last, sizeof(bigint), 1, fp);
 }
 
 void PairSPHKorteweg::read_restart_settings(FILE *fp)
@@ -1231,9 +1345,12 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
   double d[14], dv[3];
   int n[6];
   d[13] = 0.0;    // layout 1 (0.1, 0.2) has no 'stabilize'
+  double tT = -1.0;    // layouts 1, 2: kT was given as an energy (today's 'kt')
+  int epoch = 0;
+  bigint last = -1;
   if (comm->me == 0) {
     utils::sfread(FLERR, &version, sizeof(int), 1, fp, nullptr, error);
-    if (version != 1 && version != 2)
+    if (version < 1 || version > 3)
       error->one(FLERR, "Pair sph/korteweg: restart settings of layout {} not understood",
                  version);
     utils::sfread(FLERR, d, sizeof(double), version == 1 ? 13 : 14, fp, nullptr, error);
@@ -1241,7 +1358,19 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
     utils::sfread(FLERR, n, sizeof(int), 6, fp, nullptr, error);
     utils::sfread(FLERR, &offset_flag, sizeof(int), 1, fp, nullptr, error);
     utils::sfread(FLERR, &tail_flag, sizeof(int), 1, fp, nullptr, error);
+    if (version >= 3) {
+      utils::sfread(FLERR, &tT, sizeof(double), 1, fp, nullptr, error);
+      utils::sfread(FLERR, &epoch, sizeof(int), 1, fp, nullptr, error);
+      utils::sfread(FLERR, &last, sizeof(bigint), 1, fp, nullptr, error);
+    }
   }
+  MPI_Bcast(&tT, 1, MPI_DOUBLE, 0, world);
+  MPI_Bcast(&epoch, 1, MPI_INT, 0, world);
+  MPI_Bcast(&last, 1, MPI_LMP_BIGINT, 0, world);
+  temp_T = tT;
+  noise_epoch = epoch;
+  noise_last = last;
+  warned_epoch = 0;
   MPI_Bcast(d, 14, MPI_DOUBLE, 0, world);
   MPI_Bcast(dv, 3, MPI_DOUBLE, 0, world);
   MPI_Bcast(n, 6, MPI_INT, 0, world);
@@ -1271,7 +1400,7 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
   split_flag = n[3];
   taper_flag = n[4];
   noise_uniform = n[5];    // 0 in files of 0.1 (Box-Muller noise then)
-  warned_energy = warned_min = 0;
+  warned_energy = warned_min = warned_cut = 0;
 }
 
 /* ----------------------------------------------------------------------
@@ -1406,7 +1535,7 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
 
 double PairSPHKorteweg::memory_usage()
 {
-  return (double) nmax * 14 * sizeof(double) +
+  return (double) nmax * 13 * sizeof(double) +
       (double) maxpair * (sizeof(int) + sizeof(double)) +
       (double) maxfirst * 2 * sizeof(bigint) + Pair::memory_usage();
 }

@@ -10,6 +10,8 @@
 #include "pair.h"
 #include "sph_models.h"
 
+#include <vector>
+
 namespace LAMMPS_NS {
 
 class PairSPHKorteweg : public Pair {
@@ -57,8 +59,13 @@ class PairSPHKorteweg : public Pair {
   SPHK::FreeEnergy fe;
   SPHK::Viscosity visc;
   int friction_flag;     // eta given
-  double kT;             // noise temperature (0: no noise)
+  double kT;             // noise temperature as an energy, k_B T (0: no noise)
+  double temp_T;         // 'temp T': the temperature (k_B T = force->boltz T); < 0 with 'kt'
   int seed;
+  int noise_epoch;       // backward timestep resets seen (reset_timestep): mixed into the
+                         // noise key so that a reused step number draws fresh numbers
+  bigint noise_last;     // the last step at which noise was drawn (-1: none yet)
+  int warned_epoch;
   int split_flag;        // keep F^C, friction and mu in separate per-atom arrays
   int taper_flag;        // kernel tapered (C^2 at the cutoff) instead of the cut Gaussian
   int noise_uniform;     // pair noise from uniform numbers (default) or Box-Muller ('noise gaussian')
@@ -81,7 +88,16 @@ class PairSPHKorteweg : public Pair {
   // derived
   SPHK::Kernel kern;
   double wnorm, w0, inv_s2, cutsq_global;    // kernel constant c, W(0), 1/sigma^2, rc^2
-  int warned_energy, warned_min;
+  int warned_energy, warned_min, warned_cut;
+
+  // type pairs this style covers: init_one(i, j) is called for exactly those (pair
+  // hybrid leaves out 'pair_coeff I J none'); pass 1 skips the others when any exist
+  std::vector<char> pairuse;
+  int pairuse_n;    // ntypes + 1 (row length of pairuse)
+  int all_pairs;    // -1: not yet known for this run; 1: every listed pair is covered
+  void check_type_pairs();
+  void noise_step();
+  uint64_t noise_seed() const;
 
   // pair-owned per-atom work arrays (local + ghost), sized atom->nmax as in pair eam
   int nmax;

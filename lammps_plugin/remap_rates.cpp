@@ -22,6 +22,8 @@
 // the images over MPI ranks changes nothing (the 2-rank path file is the serial one bit
 // for bit, tests/test_mpi_path.py).
 
+#include "sph_models.h"    // the kernel of the pair style (header-only, no LAMMPS)
+
 #include <algorithm>
 #include <cstdint>
 #include <vector>
@@ -182,7 +184,7 @@ template <int D> void chemical_force(PW_CHEM_ARGS)
 extern "C" {
 
 // layout version of the functions below (pyworkflow.native checks it)
-int pw_rates_version() { return 7; }
+int pw_rates_version() { return 8; }
 
 // the instruction set used: 1 AVX2/FMA, 0 the baseline; force = 0 or 1 selects it (1
 // only where the CPU has it; for the tests of both builds), -1 only asks
@@ -198,6 +200,24 @@ int pw_rates_isa(int force)
 
 // the caller pads the images to a multiple of this (inputs and outputs)
 int pw_rates_width() { return W; }
+
+// The pair style's kernel (SPHK::Kernel of sph_models.h, the code the style runs) at n
+// squared distances: W, g1 = -W'/r and g2 = (W'' - W'/r)/r^2, zero at and beyond rc
+// (tests/test_kernel_cutoff.py checks them against high-precision values)
+void pw_sph_kernel(int dim, double sigma, double rc, int taper, int64_t n, const double *rsq,
+                   double *w, double *g1, double *g2)
+{
+  SPHK::Kernel k;
+  k.init(dim, sigma, rc, taper);
+  for (int64_t i = 0; i < n; i++) {
+    if (!(rsq[i] < rc * rc)) {
+      w[i] = g1[i] = g2[i] = 0.0;
+      continue;
+    }
+    w[i] = k.w(rsq[i]);
+    k.derivs(rsq[i], w[i], g1[i], g2[i]);
+  }
+}
 
 // the blocked layout of K images of per-particle values, from any strided layout: src
 // element (image i, particle k, component a) at src[i s_img + k s_atom + a s_comp];

@@ -18,16 +18,32 @@ namespace SPHK {
    so W, W' and W'' vanish at rc: F_h is C^2 when pairs cross the cutoff).
    c normalizes the integral of W over the d-dimensional ball of radius rc to 1.
    Used per pair: g1 = -W'(r)/r and g2 = (W'' - W'/r)/r^2, with which
-   grad W(r) = -g1 r and grad grad W(r) = g2 r r^T - g1 I. */
+   grad W(r) = -g1 r and grad grad W(r) = g2 r r^T - g1 I.
+
+   Tapered, near the cutoff.  With x = Q - u = (rc^2 - r^2)/sigma^2 > 0 inside,
+   exp(-u) = e^-Q e^x and
+     W  = c e^-Q R3(x),   g1 = (2/s^2) c e^-Q R2(x),   g2 = (2/s^2)^2 c e^-Q R1(x),
+   R_n(x) = e^x - sum_{k<n} x^k/k!, the Taylor remainders of exp at 0 (all > 0 for
+   x > 0).  Written as differences of exp(-u) and the polynomial they lose every
+   digit as r -> rc (at r = rc (1 - 1e-9) g1 came out negative, the friction
+   coefficient with it, and the noise took its square root: NaN).  Here x is formed
+   from rc^2 - r^2 (exact to a rounding for r near rc, and > 0 whenever r^2 < rc^2, the
+   test that admits a pair), R3 from its power series for x < 1 (18 terms: relative
+   error < 1e-17) and from expm1 beyond (x >= 1: at most a factor 8 of cancellation),
+   and R2 = R3 + x^2/2, R1 = R2 + x as sums of positive terms: W, g1, g2 keep their
+   sign and their relative accuracy down to r = rc, so the friction coefficient
+   c_ij = m_i m_j g1 / (rho_i rho_j) is >= 0 by construction (with the plain Gaussian
+   g1 = 2 W/s^2 > 0 as well). */
 struct Kernel {
   int taper = 0;
-  double c = 0.0, inv_s2 = 0.0, Q = 0.0, eQ = 0.0;
+  double c = 0.0, inv_s2 = 0.0, Q = 0.0, eQ = 0.0, ceQ = 0.0, cutsq = 0.0;
 
   void init(int dim, double sigma, double rc, int tapered)
   {
     taper = tapered;
     inv_s2 = 1.0 / (sigma * sigma);
     Q = rc * rc * inv_s2;
+    cutsq = rc * rc;
     eQ = std::exp(-Q);
     const double q = std::sqrt(Q);
     double integral;    // of the kernel shape (c = 1) over the ball, in units of sigma^d
@@ -43,18 +59,30 @@ struct Kernel {
       integral = 2.0 * M_PI * (g32 - eQ * poly);
     }
     c = 1.0 / (integral * std::pow(sigma, dim));
+    ceQ = c * eQ;
+  }
+
+  // x = (rc^2 - r^2)/sigma^2 (> 0 for the pairs within the cutoff)
+  inline double depth(double rsq) const { return (cutsq - rsq) * inv_s2; }
+
+  // R3(x) = e^x - 1 - x - x^2/2 for x > 0, to full relative precision
+  static inline double remainder3(double x)
+  {
+    if (x >= 1.0) return std::expm1(x) - x - 0.5 * x * x;
+    // x^3/3! (1 + x/4 (1 + x/5 (1 + ... (1 + x/20)))): truncation < x^18 3!/21! < 1e-19
+    double s = 1.0;
+    for (int n = 20; n >= 4; --n) s = 1.0 + s * x / n;
+    return x * x * x * (1.0 / 6.0) * s;
   }
 
   inline double w(double rsq) const
   {
-    const double u = rsq * inv_s2;
-    const double e = std::exp(-u);
-    if (!taper) return c * e;
-    const double d = u - Q;
-    return c * (e - eQ * (1.0 - d + 0.5 * d * d));
+    if (!taper) return c * std::exp(-rsq * inv_s2);
+    const double x = depth(rsq);
+    return x > 0.0 ? ceQ * remainder3(x) : 0.0;
   }
 
-  // g1 = -W'/r, g2 = (W'' - W'/r)/r^2 from W(r) and r^2 (no exp)
+  // g1 = -W'/r, g2 = (W'' - W'/r)/r^2 from W(r) = w(rsq) and r^2 (no exp)
   inline void derivs(double rsq, double wv, double &g1, double &g2) const
   {
     const double two_s2 = 2.0 * inv_s2;
@@ -63,10 +91,10 @@ struct Kernel {
       g2 = two_s2 * two_s2 * wv;
       return;
     }
-    const double d = rsq * inv_s2 - Q;
-    const double ce = wv + c * eQ * (1.0 - d + 0.5 * d * d);    // c exp(-u)
-    g1 = two_s2 * (ce - c * eQ * (1.0 - d));
-    g2 = two_s2 * two_s2 * (ce - c * eQ);
+    const double x = depth(rsq);
+    const double r2 = wv + ceQ * (0.5 * x * x);    // c e^-Q R2(x)
+    g1 = two_s2 * r2;
+    g2 = two_s2 * two_s2 * (r2 + ceQ * x);          // c e^-Q R1(x)
   }
 };
 

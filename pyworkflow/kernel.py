@@ -4,7 +4,10 @@ With u = r^2/sigma^2 and Q = rc^2/sigma^2, for r < rc:
   gaussian: W = c exp(-u);
   tapered:  W = c [exp(-u) - e^-Q (1 - (u - Q) + (u - Q)^2 / 2)]  (W, W', W'' vanish at rc);
 c normalizes the integral of W over the d-dimensional ball of radius rc to 1 (same
-as lammps_plugin/sph_models.h).
+as lammps_plugin/sph_models.h).  The tapered kernel is evaluated as in the pair style,
+W = c e^-Q R3(x) and dW/du = -c e^-Q R2(x) with x = (rc^2 - r^2)/sigma^2 and R_n the
+Taylor remainders of exp (:func:`remainder3`), which keep their sign and relative
+accuracy up to the cutoff.
 """
 
 from __future__ import annotations
@@ -32,6 +35,21 @@ def norm(dim: int, sigma: float, rc: float, taper: bool = True) -> float:
             poly = (1 + Q + Q * Q / 2) * (2 / 3) * Q * q - (1 + Q) * 0.4 * Q * Q * q + Q**3 * q / 7
         integral = 2 * math.pi * (g32 - eQ * poly)
     return 1.0 / (integral * sigma**dim)
+
+
+def remainder3(x):
+    """R3(x) = e^x - 1 - x - x^2/2 for x >= 0, to full relative precision (array).
+
+    Power series (18 terms) for x < 1, ``expm1`` beyond; the pair style's
+    ``Kernel::remainder3`` does the same in C++."""
+    x = np.asarray(x, dtype=float)
+    s = np.ones_like(x)
+    for n in range(20, 3, -1):
+        s = 1.0 + s * x / n
+    small = x * x * x / 6.0 * s
+    with np.errstate(over="ignore", invalid="ignore"):
+        large = np.expm1(x) - x - 0.5 * x * x
+    return np.where(x < 1.0, small, large)
 
 
 def pairs(points, centres, box, rc):
@@ -67,12 +85,15 @@ class Kernel:
         return cls(scene.dimension, pa.sigma, pa.rc, pa.kernel == "tapered")
 
     def _w_and_dwdu(self, r2):
-        u = r2 / self.sigma**2
-        e = np.exp(-u)
+        """W and dW/du (u = r^2/sigma^2) at squared distances r2 < rc^2 (arrays)."""
+        r2 = np.asarray(r2, dtype=float)
         if not self.taper:
-            return self.c * e, -self.c * e
-        d = u - self.Q
-        return self.c * (e - self.eQ * (1 - d + d * d / 2)), -self.c * (e - self.eQ * (1 - d))
+            e = self.c * np.exp(-r2 / self.sigma**2)
+            return e, -e
+        x = np.maximum((self.rc**2 - r2) / self.sigma**2, 0.0)
+        ceQ = self.c * self.eQ
+        w = ceQ * remainder3(x)
+        return w, -(w + ceQ * 0.5 * x * x)
 
     def w(self, r2):
         return np.where(r2 < self.rc**2, self._w_and_dwdu(np.asarray(r2, dtype=float))[0], 0.0)

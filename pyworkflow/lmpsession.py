@@ -65,6 +65,7 @@ class PairSettings:
         if self.etarho is not None:
             parts.append(f"etarho {float(self.etarho[0])!r} {float(self.etarho[1])!r}")
         if self.kT > 0:
+            # units lj (k_B = 1): the temperature T of 'temp' equals the energy kT
             parts.append(f"temp {float(self.kT)!r} seed {int(self.seed)}")
         parts.append(f"kernel {self.kernel}")  # always explicit in the log
         if self.pb:

@@ -24,7 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 LIBRARY = "libpwrates.so"
-VERSION = 7
+VERSION = 8
 
 _dp = ctypes.c_void_p  # array arguments: their addresses (ints), 10x cheaper than data_as
 
@@ -58,7 +58,24 @@ def library():
     lib.pw_hcomb.argtypes = [n, _dp, n, _dp, _dp, n, _dp]
     lib.pw_chemical_force.argtypes = [ctypes.c_int, ctypes.c_int64, ctypes.c_int64, i64, i32, _dp,
                                       _dp, _dp, _dp]
+    lib.pw_sph_kernel.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_double, ctypes.c_int,
+                                  n, _dp, _dp, _dp, _dp]
+    lib.pw_sph_kernel.restype = None
     return lib
+
+
+def sph_kernel(dim: int, sigma: float, rc: float, taper: bool, rsq):
+    """The pair style's own kernel (C++, ``SPHK::Kernel``) at squared distances ``rsq``
+    (length^2, any shape): (W, g1 = -W'/r, g2 = (W'' - W'/r)/r^2), in 1/length^d,
+    1/length^(d+2), 1/length^(d+4); zero at and beyond ``rc``."""
+    lib = library()
+    if lib is None:
+        raise RuntimeError("libpwrates is not installed (make install)")
+    r = np.ascontiguousarray(rsq, dtype=float)
+    out = [np.empty_like(r) for _ in range(3)]
+    lib.pw_sph_kernel(int(dim), float(sigma), float(rc), int(bool(taper)), r.size,
+                      *(_ptr(a) for a in (r, *out)))
+    return tuple(out)
 
 
 def isa(force: int | None = None) -> str:

@@ -121,11 +121,7 @@ def lattice_stokes_profile(scene, positions):
     rho = np.bincount(i, weights=m[j] * w, minlength=len(x))  # j = i included (r = 0)
     off = i != j
     i, j, dx, r2 = i[off], j[off], dx[off], r2[off]
-    u = r2 / kern.sigma**2
-    if kern.taper:
-        dwdu = -kern.c * (np.exp(-u) - kern.eQ * (1 - (u - kern.Q)))
-    else:
-        dwdu = -kern.c * np.exp(-u)
+    dwdu = kern._w_and_dwdu(r2)[1]
     mwr = -2.0 / kern.sigma**2 * dwdu  # -W'(r)/r
     eta = float(eta_of(fl, fl.rho_mean))
     coef = m[i] * m[j] * mwr / (rho[i] * rho[j]) * eta * (1.0 + 4.0 * dx[:, 0] ** 2 / r2)

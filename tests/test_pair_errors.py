@@ -50,10 +50,10 @@ def box(rmass=True, vel=True):
         (GOOD + " cutoff 0.6", r"cutoff = 0.6 must be larger than sigma = 0.6"),
         (GOOD + " cutoff 0.3", r"cutoff = 0.3 must be larger than sigma"),
         (GOOD + " eta -1 2", r"eta values -1 2 must be >= 0"),
-        (GOOD + " eta 1 2 temp -0.1 seed 5", r"kT = -0.1 must be >= 0"),
+        (GOOD + " eta 1 2 temp -0.1 seed 5", r"noise temperature T = -0.1 must be finite and >= 0"),
         (GOOD + " eta 1 2 temp 0.1 seed 0", r"seed = 0 must be a positive integer"),
-        (GOOD + " eta 1 2 temp 0.1 sed 5", r"expected 'temp kT seed N', got 'sed'"),
-        (GOOD + " temp 0.1 seed 5", r"noise \(temp 0.1\) needs friction"),
+        (GOOD + " eta 1 2 temp 0.1 sed 5", r"expected 'temp T seed N', got 'sed'"),
+        (GOOD + " temp 0.1 seed 5", r"noise \(k_B T = 0.1\) needs friction"),
         (GOOD + " colour blue", r"unknown keyword 'colour'"),
         (GOOD + " sigma abc", r"abc"),
         # an explicit cutoff is always checked (-1 used to fall back to 3 sigma)
