@@ -147,7 +147,7 @@ def test_nemd_viscosity_matches_the_shear_wave():
     style's viscosity: eta_NEMD = -pxy/R equals the exact lattice momentum flux (numpy,
     1e-9) and agrees with the viscosity of a shear wave v_x = U sin(k y) measured from the
     friction force (eta_wave = Gamma rho/k^2, Gamma = -sum F_x v_x / sum m v_x^2) within
-    10 % (measured ratio ~1.00; both carry the square lattice's ~5 % anisotropy at
+    10 % (measured 0.9522 and 0.9466: ratio 1.006; both carry the square lattice's ~5 % anisotropy at
     sigma = 1.2 dx, so each is ~0.95 eta).  The old tally sum x_ij f_y gave 0.45 eta.
     Also: compute stress/atom sums to the global virial (same convention)."""
     rate = 1e-3
@@ -187,6 +187,7 @@ def test_nemd_viscosity_matches_the_shear_wave():
     m = RHO0 * DX * DX
     gamma = -np.sum(f[:, 0] * vx) / np.sum(m * vx * vx)
     eta_wave = gamma * rho_w / k**2
+    print(f"eta_NEMD = {eta_nemd:.5f}, eta_wave = {eta_wave:.5f}, eta = {ETA}")
     assert abs(eta_nemd / eta_wave - 1) < 0.10, (eta_nemd, eta_wave)
     assert 0.85 < eta_wave / ETA < 1.0, eta_wave
 

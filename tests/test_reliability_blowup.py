@@ -1,7 +1,11 @@
 """Blow-ups are detected everywhere and end with exit 3 and a message naming the time
 step to lower, never with exit 0 and valid-looking files: the dynamics (heating with
 friction only, LAMMPS losing atoms), the endpoint relaxation, the string iteration;
-an endpoint B that dissolves is exit 1 naming the key.
+an endpoint B that dissolves is exit 1 naming the key.  In the dynamics the message
+names the step only when it is measured to be the cause (dynamics.dt at or above 0.75
+x the explicit stability limit at the start of the failing chunk), and always what
+went wrong first (quantity, atom, step) in a step-by-step replay of that chunk; the
+trajectory then ends at its last complete frame.
 
 Dynamics scene: 20 x 20 box, 1,600 particles, eta = 1, the small scene's fluid.
 Measured (study in the issue-7 notes): sampled every 0.5 time units, H = F_h + kinetic
@@ -16,6 +20,8 @@ from __future__ import annotations
 
 import os
 import re
+import subprocess
+import sys
 
 import pytest
 
@@ -115,6 +121,176 @@ def test_heating_check_in_the_library():
         with pytest.raises(dynamics.DynamicsBlewUp, match="dynamics.dt"):
             run.run(400)
         assert run.failed
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def dyn_scene(tmp_path, dt, every, dump=1000, kT=None, steps=400):
+    text = DYN.format(steps=steps, dt=dt, every=every).replace("dump_every = 1000",
+                                                               f"dump_every = {dump}")
+    if kT is not None:
+        text = text.replace("eta = [1.0, 1.0]\n", f"eta = [1.0, 1.0]\nkT = {kT}\n")
+    sc = tmp_path / "s.toml"
+    sc.write_text(text)
+    return sc
+
+
+def run_module(*args):
+    """``python -m pyworkflow ...`` in a subprocess on the working tree: (rc, last line
+    of stderr, stderr)."""
+    p = subprocess.run([sys.executable, "-m", "pyworkflow", *map(str, args)],
+                       capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=ROOT))
+    err = p.stderr.strip()
+    return p.returncode, err.splitlines()[-1] if err else "", err
+
+
+def test_dynamics_far_above_the_stability_limit_names_dynamics_dt(tmp_path):
+    """dt = 0.4, four times the measured explicit limit (0.095 at the initial droplet):
+    LAMMPS loses atoms.  ``python -m pyworkflow dynamics`` exits 3 with one line that
+    names the first value gone wrong (a position: atom, step), the limit and the ratio,
+    and tells to lower dynamics.dt; summary.h5 says "blew up" with the same message and
+    the diagnosis attributes."""
+    sc = dyn_scene(tmp_path, dt=0.4, every=20)
+    out = tmp_path / "out"
+    rc, last, err = run_module("dynamics", sc, "-o", out, "--quiet")
+    assert rc == 3, err
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert last.startswith("error: dynamics blew up between steps 0 and 20 (LAMMPS: Lost atoms")
+    assert "lower dynamics.dt = 0.4" in last, last
+    m = re.search(r"dynamics\.dt = 0\.4 is ([\d.]+) x the explicit stability limit ([\d.]+)",
+                  last)
+    assert m and float(m.group(1)) > 2 and 0.05 < float(m.group(2)) < 0.2, last
+    m = re.search(r"the first value to go wrong is the position of atom (\d+) at step (\d+)",
+                  last)
+    assert m, last
+    summ = dynamics.read_summary(out / "summary.h5")
+    a = summ["attrs"]
+    assert a["status"] == "blew up" and summ["final"] == {}
+    assert a["cause"] == "dynamics.dt" and "lower dynamics.dt" in a["message"]
+    assert a["dt_limit"] == pytest.approx(float(re.search(
+        r"explicit stability limit ([\d.]+)", last).group(1)), rel=1e-2)
+    assert (a["first_quantity"], a["first_atom"], a["first_step"]) == (
+        "position", int(m.group(1)), int(m.group(2)))
+    assert 0 < a["first_step"] <= 20
+
+
+def test_noise_blowup_within_the_limit_is_not_blamed_on_the_step(tmp_path):
+    """fluid.kT = 1e300 at dt = 0.05 (half the limit): the noise throws every atom out
+    of the box in the first step.  Exit 3, the summary written; the message names the
+    position of atom 1 at step 1, says that the step is within the limit (with the
+    number) and, because the same steps replayed without the noise stay finite, names
+    fluid.kT; it does not tell to lower dynamics.dt."""
+    sc = dyn_scene(tmp_path, dt=0.05, every=5, kT="1e300")
+    out = tmp_path / "out"
+    rc, last, err = run_module("dynamics", sc, "-o", out, "--quiet")
+    assert rc == 3, err
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert "lower dynamics.dt" not in last, last
+    assert "the step is not the cause" in last and "lower fluid.kT" in last, last
+    m = re.search(r"dynamics\.dt = 0\.05 is ([\d.]+) x the explicit stability limit "
+                  r"([\d.]+)", last)
+    assert m and float(m.group(1)) < dynamics.NEAR_LIMIT, last
+    assert "the first value to go wrong is the position of atom 1 at step 1" in last, last
+    summ = dynamics.read_summary(out / "summary.h5")
+    a = summ["attrs"]
+    assert a["status"] == "blew up" and summ["final"] == {}
+    assert a["cause"] == "fluid.kT" and "lower dynamics.dt" not in a["message"]
+    assert (a["first_quantity"], a["first_atom"], a["first_step"]) == ("position", 1, 1)
+    assert 0.05 / a["dt_limit"] < dynamics.NEAR_LIMIT
+
+
+def test_nonfinite_value_is_named_with_its_atom_and_step():
+    """A NaN in one atom's velocity (what a NaN pair force leaves behind) at a stable
+    step: DynamicsBlewUp names the velocity of that atom at the step it appeared and
+    does not blame dynamics.dt."""
+    sc = S.parse(DYN.format(steps=20, dt=0.05, every=5))
+    with dynamics.DynamicsRun(sc) as run:
+        run.run(5)
+        v = run.system.velocities_now()
+        v[16, 1] = float("nan")
+        run.system.set_velocities(v)
+        with pytest.raises(dynamics.DynamicsBlewUp) as e:
+            run.run(10)
+    msg = str(e.value)
+    assert "the first value to go wrong is the velocity of atom 17 at step 5 (nan" in msg, msg
+    assert "lower dynamics.dt" not in msg and "the step is not the cause" in msg, msg
+    assert e.value.first.quantity == "velocity" and e.value.cause == ""
+
+
+def test_pair_style_error_is_a_blowup_naming_the_bad_mass():
+    """A LAMMPS error outside the old list of 'unstable' messages ("density nan of atom
+    ... is not positive", from a NaN mass here) is a blow-up, not an internal error:
+    DynamicsBlewUp, whose replay names the mass of the atom that carries the NaN (not
+    the neighbour LAMMPS names) and does not blame dynamics.dt."""
+    sc = S.parse(DYN.format(steps=20, dt=0.05, every=5))
+    with dynamics.DynamicsRun(sc) as run:
+        run.run(5)
+        m = run.masses.copy()
+        m[16] = float("nan")
+        run.system._scatter("rmass", m, 1)
+        with pytest.raises(dynamics.DynamicsBlewUp) as e:
+            run.run(10)
+        assert run.failed
+    msg = str(e.value)
+    assert "LAMMPS: Pair sph/korteweg: density nan of atom" in msg, msg
+    assert "the first value to go wrong is the mass of atom 17 at step 5 (nan)" in msg, msg
+    assert "lower dynamics.dt" not in msg, msg
+
+
+def test_trajectory_after_a_blowup_reads_with_mdanalysis(tmp_path, capsys):
+    """dt = 0.4 with a frame every 2 steps: LAMMPS writes frames with fewer atoms once it
+    loses some, which MDAnalysis cannot read ("Number of atoms in trajectory changed").
+    After the blow-up the trajectory ends at its last complete frame, MDAnalysis reads
+    every frame left (all atoms, finite), and the summary gives their number and last
+    step."""
+    mda = pytest.importorskip("MDAnalysis")
+    import numpy as np
+
+    sc = dyn_scene(tmp_path, dt=0.4, every=20, dump=2)
+    out = tmp_path / "out"
+    rc, last = run_cli(["dynamics", sc, "-o", out, "--quiet"], capsys)
+    assert rc == 3, last
+    a = dynamics.read_summary(out / "summary.h5")["attrs"]
+    traj = out / "trajectory.lammpstrj"
+    n, step = int(a["trajectory_frames"]), int(a["trajectory_last_step"])
+    assert n >= 2 and step == 2 * (n - 1), (n, step)
+    assert f"keeps its {n} complete frames up to step {step}" in last, last
+    assert traj.read_text().count("ITEM: TIMESTEP") == n
+    u = mda.Universe(str(traj), format="LAMMPSDUMP", dt=0.4)
+    assert len(u.trajectory) == n
+    steps = []
+    for ts in u.trajectory:
+        assert len(u.atoms) == 1600 and np.isfinite(u.atoms.positions).all()
+        steps.append(int(ts.data["step"]))
+    assert steps == list(range(0, step + 1, 2))
+
+
+def test_stability_limit_separates_growing_from_stable_steps():
+    """The explicit limit of the dynamics (dynamics.stability_limit) is where a small
+    perturbation of the initial droplet starts to grow: over 40 steps at 1.1 x the
+    limit it grows, at 0.9 x it decays (measured: x 4.7 and x 0.08; the limit, 0.0955,
+    is that of the initial state, and the droplet's relaxation raises it later)."""
+    import numpy as np
+
+    sc = S.parse(DYN.format(steps=40, dt=0.05, every=40))
+    g = dynamics.geometry(sc)
+    lim = dynamics.stability_limit(sc, g.positions, dynamics.initial_masses(sc, g))
+    assert lim.lower <= lim.dt and 0.05 < lim.dt < 0.2, lim
+
+    def growth(dt):
+        s2 = S.parse(DYN.format(steps=40, dt=dt, every=40))
+        with dynamics.DynamicsRun(s2) as a, dynamics.DynamicsRun(s2) as b:
+            dv = 1e-9 * np.random.default_rng(0).standard_normal(a.positions0.shape)
+            b.system.set_velocities(dv)
+            a.run(40)
+            b.run(40)
+            d = b.system.velocities_now() - a.system.velocities_now()
+        return float(np.abs(d).max() / np.abs(dv).max())
+
+    up, down = growth(1.1 * lim.dt), growth(0.9 * lim.dt)
+    assert up > 2 and down < 0.5, (up, down)
 
 
 def test_endpoint_relaxation_blowup_is_exit_3(tmp_path, capsys):
