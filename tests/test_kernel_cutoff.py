@@ -19,6 +19,7 @@ replaces had relative errors of order 1 (and the wrong sign) for r > rc (1 - 1e-
 
 from __future__ import annotations
 
+import functools
 import math
 
 import mpmath as mp
@@ -33,28 +34,34 @@ REL = 1e-13
 KS = list(range(1, 17))
 
 
+def _shape(u, Q, taper):
+    """W/c as a function of u = r^2/sigma^2 (mpmath)."""
+    if taper:
+        d = u - Q
+        return mp.exp(-u) - mp.exp(-Q) * (1 - d + d * d / 2)
+    return mp.exp(-u)
+
+
+@functools.lru_cache(maxsize=None)
+def _norm(dim, sigma, rc, taper):
+    """c = 1 / (integral of the shape over the ball of radius rc), by quadrature."""
+    s2 = mp.mpf(sigma) ** 2
+    cutsq = mp.mpf(float(rc) * float(rc))
+    Q, R = cutsq / s2, mp.sqrt(cutsq)
+    area = (lambda r: 2 * mp.pi * r) if dim == 2 else (lambda r: 4 * mp.pi * r * r)
+    return 1 / mp.quad(lambda r: _shape(r * r / s2, Q, taper) * area(r), [0, R / 2, R])
+
+
 def reference(dim, sigma, rc, taper, rsq):
     """(W, g1, g2) at the double r^2 = rsq from the defining formulas, in mpmath."""
     s2 = mp.mpf(sigma) ** 2
     cutsq = mp.mpf(float(rc) * float(rc))  # the code's cutoff: fl(rc^2)
     Q = cutsq / s2
-    R = mp.sqrt(cutsq)
-
-    def shape(u):  # W/c as a function of u = r^2/sigma^2
-        if taper:
-            d = u - Q
-            return mp.exp(-u) - mp.exp(-Q) * (1 - d + d * d / 2)
-        return mp.exp(-u)
-
-    if dim == 2:
-        integral = mp.quad(lambda r: shape(r * r / s2) * 2 * mp.pi * r, [0, R / 2, R])
-    else:
-        integral = mp.quad(lambda r: shape(r * r / s2) * 4 * mp.pi * r * r, [0, R / 2, R])
-    c = 1 / integral
+    c = _norm(dim, float(sigma), float(rc), bool(taper))
     u = mp.mpf(rsq) / s2
     if not mp.mpf(rsq) < cutsq:
         return 0.0, 0.0, 0.0
-    W = c * shape(u)
+    W = c * _shape(u, Q, taper)
     # dW/du and d2W/du2 by the formulas' own derivatives
     if taper:
         d = u - Q
