@@ -19,8 +19,11 @@
      -> per-atom coefficients a_i, h_i -> forward comm -> pass 2 (forces).
    Every per-atom loop runs over the atoms of the neighbor list (under pair
    hybrid, types left out of this style are not in it and are never touched).
-   The passes are written for a range of the list and an accumulator (Accum),
-   so that the /omp variant runs the same code on per-thread ranges.
+   One pass driver (compute_passes) runs the passes on N threads: the range
+   kernels (density_range, coefficients_range, force_range) work on a range of
+   the list into an accumulator (Accum); thread 0 accumulates into the style's
+   arrays, threads 1.. into buffers summed in a fixed order.  This style runs it
+   on one thread, sph/korteweg/omp on comm->nthreads.
    Documentation and derivations: lammps_plugin/doc/pair_sph_korteweg.md
 ------------------------------------------------------------------------- */
 
@@ -38,9 +41,16 @@
 #include "neighbor.h"
 #include "update.h"
 
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <string>
+#include <utility>
+#include <vector>
+
+#if defined(_OPENMP)
+#include <omp.h>
+#endif
 
 using namespace LAMMPS_NS;
 using namespace SPHK;
@@ -64,57 +74,10 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
   writedata = 1;    // write_data / write_coeff write the type pairs (no values)
   respa_enable = 0;
   // the pair forces are not central, so sum_i r_i f_i (fdotr) is not the momentum flux:
-  // the virial is tallied pair by pair (see force_range, EVTALLY)
+  // the virial is tallied pair by pair (force_range, EVTALLY: tally_flux)
   no_virial_fdotr_compute = 1;
 
-  sigma = -1.0;
-  kappa = -1.0;
-  cut_global = -1.0;
-  friction_flag = 0;
-  kT = 0.0;
-  temp_T = -1.0;
-  seed = 0;
-  noise_epoch = 0;
-  noise_last = -1;
-  warned_epoch = 0;
-  split_flag = 0;
-  taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
-  noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
-  pb = 0.0;
-  stab = 0.0;
-  nimages = 1;
-  pairuse_n = 0;
-  all_pairs = -1;
-  wnorm = w0 = 0.0;
-  warned_energy = warned_min = warned_cut = 0;
-
-  nmax = 0;
-  mimg = vimg = fcimg = ffimg = muimg = nullptr;
-  eimage = nullptr;
-  nactive = 0.0;
-  energy_last = 0.0;
-  own_image_fix = 0;
-  reuse_pairs = 0;
-  mass = nullptr;
-  rho = nullptr;
-  grad = nullptr;
-  acoef = nullptr;
-  hvec = nullptr;
-  eta_at = nullptr;
-  mudir = nullptr;
-  numd = nullptr;
-  bcoef = nullptr;
-  rho_out = nullptr;
-  fcons = nullptr;
-  ffric = nullptr;
-  mu = nullptr;
-  own_rho_fix = own_split_fix = 0;
-
-  maxpair = 0;
-  maxfirst = 0;
-  pair_j = nullptr;
-  pair_w = nullptr;
-  pair_first = pair_last = nullptr;
+  set_defaults();    // the pair_style settings; work arrays and state: initializers in the header
 
   comm_forward = 6;
   comm_reverse = 7;
@@ -138,6 +101,7 @@ PairSPHKorteweg::~PairSPHKorteweg()
   memory->destroy(pair_w);
   memory->destroy(pair_first);
   memory->destroy(pair_last);
+  memory->sfree(thr_buf);
   delete[] eimage;
   if (allocated) {
     memory->destroy(setflag);
@@ -188,34 +152,26 @@ void PairSPHKorteweg::grow_peratom()
 {
   if (atom->nmax > nmax) {
     nmax = atom->nmax;
-    memory->destroy(mass);
-    memory->destroy(rho);
-    memory->destroy(grad);
-    memory->destroy(acoef);
-    memory->destroy(hvec);
-    memory->destroy(eta_at);
-    memory->destroy(mudir);
-    memory->destroy(numd);
-    memory->destroy(bcoef);
-    memory->create(mass, nmax, "pair:mass");
-    memory->create(rho, nmax, "pair:rho");
-    memory->create(grad, nmax, 3, "pair:grad");
-    memory->create(acoef, nmax, "pair:acoef");
-    memory->create(hvec, nmax, 3, "pair:hvec");
-    memory->create(eta_at, nmax, "pair:eta");
-    memory->create(mudir, nmax, "pair:mudir");
-    memory->create(numd, nmax, "pair:numd");
-    memory->create(bcoef, nmax, "pair:bcoef");
-    // atoms outside this style's list are never written: keep them defined
-    memset(mass, 0, sizeof(double) * nmax);
-    memset(rho, 0, sizeof(double) * nmax);
-    memset(&grad[0][0], 0, sizeof(double) * 3 * nmax);
-    memset(acoef, 0, sizeof(double) * nmax);
-    memset(&hvec[0][0], 0, sizeof(double) * 3 * nmax);
-    memset(eta_at, 0, sizeof(double) * nmax);
-    memset(mudir, 0, sizeof(double) * nmax);
-    memset(numd, 0, sizeof(double) * nmax);
-    memset(bcoef, 0, sizeof(double) * nmax);
+    // atoms outside this style's list are never written: keep them defined (zero)
+    auto vec = [&](double *&p, const char *name) {
+      memory->destroy(p);
+      memory->create(p, nmax, name);
+      memset(p, 0, sizeof(double) * nmax);
+    };
+    auto vec3 = [&](double **&p, const char *name) {
+      memory->destroy(p);
+      memory->create(p, nmax, 3, name);
+      memset(&p[0][0], 0, sizeof(double) * 3 * nmax);
+    };
+    vec(mass, "pair:mass");
+    vec(rho, "pair:rho");
+    vec3(grad, "pair:grad");
+    vec(acoef, "pair:acoef");
+    vec3(hvec, "pair:hvec");
+    vec(eta_at, "pair:eta");
+    vec(mudir, "pair:mudir");
+    vec(numd, "pair:numd");
+    vec(bcoef, "pair:bcoef");    // 13 doubles per atom in all (memory_usage)
   }
   make_storage();
   int flag, cols;
@@ -306,7 +262,10 @@ void PairSPHKorteweg::prepare_pairs()
   }
 }
 
-/* ---------------------------------------------------------------------- */
+/* ----------------------------------------------------------------------
+   one force call, for both styles: the set-up (covered type pairs, noise epoch,
+   arrays), then the pass driver on pass_threads() threads (sph/korteweg: 1)
+------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::compute(int eflag, int vflag)
 {
@@ -319,7 +278,7 @@ void PairSPHKorteweg::compute(int eflag, int vflag)
   } else {    // one image: rmass (or per-type masses) and v
     fill_masses();
     prepare_pairs();
-    compute_serial_passes();
+    compute_passes(pass_threads());
   }
 }
 
@@ -388,6 +347,8 @@ uint64_t PairSPHKorteweg::noise_seed() const
    cutoff and their kernel values are found once (first image) and reused.  nactive = 0
    (the default) gives the ordinary call on rmass and v instead.  On return
    atom->f, rmass-independent outputs and the energy tally hold the last image.
+   The images run on one thread (also under sph/korteweg/omp: the numbers of the
+   serial style).
 ------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::compute_images()
@@ -426,7 +387,7 @@ void PairSPHKorteweg::compute_images()
       comm->forward_comm(this, 3);
     }
     reuse_pairs = k > 0;
-    compute_serial_passes();
+    compute_passes(1);
     reuse_pairs = 0;
     eimage[k] = energy_last;    // this rank's part of F_h (one rank: all of it)
     for (int i = 0; i < nlocal; i++) {
@@ -440,32 +401,20 @@ void PairSPHKorteweg::compute_images()
 }
 
 /* ----------------------------------------------------------------------
-   the two passes and their communication, one thread
+   the pass driver: the two passes and their communication on nthreads threads
+   (communication, the checks and the stabilize sum on the calling thread)
 ------------------------------------------------------------------------- */
 
-void PairSPHKorteweg::compute_serial_passes()
+void PairSPHKorteweg::compute_passes(int nthreads)
 {
-  const int nlocal = atom->nlocal;
-  const int nall = nlocal + atom->nghost;
+  const int nall = atom->nlocal + atom->nghost;
   const int newton = force->newton_pair;
-  const int inum = list->inum;
-  const int *ilist = list->ilist;
+  grow_thread_buffers(nthreads, nall);
+  std::vector<Accum> acc(nthreads);
+  for (int t = 0; t < nthreads; t++) acc[t] = thread_accum(t);
 
   // pass 1 (ghost entries collect contributions with newton on)
-  for (int ii = 0; ii < inum; ii++) {
-    const int i = ilist[ii];
-    rho[i] = 0.0;
-    grad[i][0] = grad[i][1] = grad[i][2] = 0.0;
-  }
-  for (int i = nlocal; i < nall; i++) {
-    rho[i] = 0.0;
-    grad[i][0] = grad[i][1] = grad[i][2] = 0.0;
-  }
-  Accum acc;
-  memset(&acc, 0, sizeof(acc));
-  acc.rho = rho;
-  acc.grad = (double(*)[3]) & grad[0][0];
-  density_range(0, inum, acc);
+  pass_density(nthreads, acc);
   if (newton) {
     comm_stage = COMM_DENS;
     comm->reverse_comm(this, 4);
@@ -473,8 +422,7 @@ void PairSPHKorteweg::compute_serial_passes()
   if (stab > 0.0 && !reuse_pairs) number_density();
 
   check_densities();
-  double energy = 0.0;
-  coefficients_range(0, inum, energy);
+  const double energy = pass_coefficients(nthreads, acc);
   if (eflag_global) eng_vdwl += energy;
   energy_last = energy;
   comm_stage = COMM_COEF;
@@ -482,21 +430,206 @@ void PairSPHKorteweg::compute_serial_passes()
 
   // pass 2
   zero_outputs(nall);
-  acc.f = (double(*)[3]) & atom->f[0][0];
-  if (split_flag) {
-    acc.fc = (double(*)[3]) & fcons[0][0];
-    acc.ff = (double(*)[3]) & ffric[0][0];
-    acc.mu = mu;
-  }
-  acc.vatom = vflag_atom ? (double(*)[6]) & vatom[0][0] : nullptr;
-  dispatch_force(0, inum, acc);
+  pass_forces(nthreads, acc);
   if (vflag_global)
-    for (int k = 0; k < 6; k++) virial[k] += acc.virial[k];
+    for (int t = 0; t < nthreads; t++)
+      for (int k = 0; k < 6; k++) virial[k] += acc[t].virial[k];
 
   if (split_flag && newton) {
     comm_stage = COMM_SPLIT;
     comm->reverse_comm(this, 7);
   }
+}
+
+/* ----------------------------------------------------------------------
+   threads: body(tid) on nthreads OpenMP threads (on the calling thread alone when
+   nthreads = 1), and the static partition of the list entries among them
+------------------------------------------------------------------------- */
+
+template <class Body> static void on_threads(int nthreads, Body body)
+{
+#if defined(_OPENMP)
+#pragma omp parallel num_threads(nthreads) if (nthreads > 1)
+  body(omp_get_thread_num());
+#else
+  body(0);
+#endif
+}
+
+static void thread_range(int tid, int nthreads, int inum, int &from, int &to)
+{
+  const int chunk = (inum + nthreads - 1) / nthreads;
+  from = tid * chunk < inum ? tid * chunk : inum;
+  to = from + chunk < inum ? from + chunk : inum;
+}
+
+// the thread buffer of one thread: NPER doubles per atom, in blocks of nall_alloc rows
+enum { BUF_RHO = 0, BUF_GRAD = 1, BUF_F = 4, BUF_FC = 7, BUF_FF = 10, BUF_MU = 13, BUF_VATOM = 14,
+       NPER = 20 };
+
+void PairSPHKorteweg::grow_thread_buffers(int nthreads, int nall)
+{
+  if (nthreads < 2) return;
+  if (nthreads - 1 > nthr_alloc || nall > nall_alloc) {
+    nthr_alloc = nthreads - 1 > nthr_alloc ? nthreads - 1 : nthr_alloc;
+    nall_alloc = nall > nall_alloc ? nall : nall_alloc;
+    memory->sfree(thr_buf);
+    thr_buf = (double *) memory->smalloc(sizeof(double) * NPER * nall_alloc * nthr_alloc,
+                                         "pair:thr_buf");
+  }
+}
+
+// thread 0: the style's arrays; thread t > 0: its block of thr_buf
+PairSPHKorteweg::Accum PairSPHKorteweg::thread_accum(int tid)
+{
+  Accum acc;
+  memset(&acc, 0, sizeof(acc));
+  const int vatomf = vflag_atom;
+  if (tid == 0) {
+    acc.rho = rho;
+    acc.grad = (double(*)[3]) & grad[0][0];
+    acc.f = (double(*)[3]) & atom->f[0][0];
+    if (split_flag) {
+      acc.fc = (double(*)[3]) & fcons[0][0];
+      acc.ff = (double(*)[3]) & ffric[0][0];
+      acc.mu = mu;
+    }
+    acc.vatom = vatomf ? (double(*)[6]) & vatom[0][0] : nullptr;
+  } else {
+    double *b = thr_buf + (tid - 1) * NPER * nall_alloc;
+    acc.rho = b + BUF_RHO * nall_alloc;
+    acc.grad = (double(*)[3])(b + BUF_GRAD * nall_alloc);
+    acc.f = (double(*)[3])(b + BUF_F * nall_alloc);
+    acc.fc = (double(*)[3])(b + BUF_FC * nall_alloc);
+    acc.ff = (double(*)[3])(b + BUF_FF * nall_alloc);
+    acc.mu = b + BUF_MU * nall_alloc;
+    acc.vatom = vatomf ? (double(*)[6])(b + BUF_VATOM * nall_alloc) : nullptr;
+  }
+  return acc;
+}
+
+/* ----------------------------------------------------------------------
+   pass 1 on every thread: zero, density_range on the thread's entries, then
+   the buffers of threads 1.. added to the style's arrays in thread order
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::pass_density(int nthreads, std::vector<Accum> &acc)
+{
+  const int nlocal = atom->nlocal;
+  const int nall = nlocal + atom->nghost;
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  on_threads(nthreads, [&](int tid) {
+    if (tid == 0) {
+      for (int ii = 0; ii < inum; ii++) {
+        const int i = ilist[ii];
+        rho[i] = 0.0;
+        grad[i][0] = grad[i][1] = grad[i][2] = 0.0;
+      }
+      for (int i = nlocal; i < nall; i++) {
+        rho[i] = 0.0;
+        grad[i][0] = grad[i][1] = grad[i][2] = 0.0;
+      }
+    } else {
+      memset(acc[tid].rho, 0, sizeof(double) * nall);
+      memset(&acc[tid].grad[0][0], 0, sizeof(double) * 3 * nall);
+    }
+    // no barrier: each thread writes only what it zeroed itself (thread 0 the style's
+    // arrays, the others their buffers) and its own range of pair_j, pair_w, pair_last
+    int from, to;
+    thread_range(tid, nthreads, inum, from, to);
+    density_range(from, to, acc[tid]);
+    if (nthreads > 1) {
+#if defined(_OPENMP)
+#pragma omp barrier
+#pragma omp for schedule(static) nowait
+#endif
+      for (int i = 0; i < nall; i++) {
+        for (int t = 1; t < nthreads; t++) {
+          rho[i] += acc[t].rho[i];
+          grad[i][0] += acc[t].grad[i][0];
+          grad[i][1] += acc[t].grad[i][1];
+          grad[i][2] += acc[t].grad[i][2];
+        }
+      }
+    }
+  });
+}
+
+// the per-atom coefficients, each thread its own atoms; F_h of the call's atoms
+// (the threads' energies summed in thread order)
+double PairSPHKorteweg::pass_coefficients(int nthreads, std::vector<Accum> &acc)
+{
+  const int inum = list->inum;
+  on_threads(nthreads, [&](int tid) {
+    int from, to;
+    thread_range(tid, nthreads, inum, from, to);
+    coefficients_range(from, to, acc[tid]);
+  });
+  double energy = 0.0;
+  for (int t = 0; t < nthreads; t++) energy += acc[t].energy;
+  return energy;
+}
+
+/* ----------------------------------------------------------------------
+   pass 2 on every thread: the force variant on the thread's entries, then the
+   buffers of threads 1.. (and, under the OPENMP package, the forces other /omp
+   styles left in the thread slices of atom->f) added to the style's arrays
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::pass_forces(int nthreads, std::vector<Accum> &acc)
+{
+  const int nall = atom->nlocal + atom->nghost;
+  const int inum = list->inum;
+  const int split = split_flag;
+  const int vatomf = vflag_atom;
+  double **f = atom->f;
+  on_threads(nthreads, [&](int tid) {
+    Accum &a = acc[tid];
+    if (tid > 0) {
+      memset(&a.f[0][0], 0, sizeof(double) * 3 * nall);
+      if (split) {
+        memset(&a.fc[0][0], 0, sizeof(double) * 3 * nall);
+        memset(&a.ff[0][0], 0, sizeof(double) * 3 * nall);
+        memset(a.mu, 0, sizeof(double) * nall);
+      }
+      if (vatomf) memset(&a.vatom[0][0], 0, sizeof(double) * 6 * nall);
+    }
+    int from, to;
+    thread_range(tid, nthreads, inum, from, to);
+    dispatch_force(from, to, a);
+    if (nthreads > 1) {
+#if defined(_OPENMP)
+#pragma omp barrier
+#pragma omp for schedule(static) nowait
+#endif
+      for (int i = 0; i < nall; i++) {
+        for (int t = 1; t < nthreads; t++) {
+          const Accum &b = acc[t];
+          f[i][0] += b.f[i][0];
+          f[i][1] += b.f[i][1];
+          f[i][2] += b.f[i][2];
+          if (split) {
+            fcons[i][0] += b.fc[i][0];
+            fcons[i][1] += b.fc[i][1];
+            fcons[i][2] += b.fc[i][2];
+            ffric[i][0] += b.ff[i][0];
+            ffric[i][1] += b.ff[i][1];
+            ffric[i][2] += b.ff[i][2];
+            mu[i] += b.mu[i];
+          }
+          if (vatomf)
+            for (int k = 0; k < 6; k++) vatom[i][k] += b.vatom[i][k];
+          // the thread slice t of atom->f (OPENMP package): fold into slice 0
+          double *fs = f[t * nall + i];
+          f[i][0] += fs[0];
+          f[i][1] += fs[1];
+          f[i][2] += fs[2];
+          fs[0] = fs[1] = fs[2] = 0.0;
+        }
+      }
+    }
+  });
 }
 
 /* ----------------------------------------------------------------------
@@ -637,7 +770,7 @@ void PairSPHKorteweg::check_densities()
     if (!(r > 0.0))
       error->one(FLERR, "Pair sph/korteweg: density {} of atom {} is not positive (mass {})", r,
                  atom->tag[i], mass[i]);
-    if (fe.model == 1 && fe.b * r >= 1.0)
+    if (fe.model == Model::VDW && fe.b * r >= 1.0)
       error->one(FLERR,
                  "Pair sph/korteweg: density {} of atom {} reaches the van der Waals "
                  "limit 1/b = {}",
@@ -647,10 +780,10 @@ void PairSPHKorteweg::check_densities()
 
 /* ----------------------------------------------------------------------
    per-atom coefficients of the force and the energy phi_i of atom i, for the
-   list entries [iifrom, iito); the energy of these atoms is added to energy
+   list entries [iifrom, iito); the energy of these atoms is added to acc.energy
 ------------------------------------------------------------------------- */
 
-void PairSPHKorteweg::coefficients_range(int iifrom, int iito, double &energy)
+void PairSPHKorteweg::coefficients_range(int iifrom, int iito, Accum &acc)
 {
   const int *ilist = list->ilist;
   double *arho = atom->rho_flag ? atom->rho : nullptr;    // atom_style sph
@@ -690,7 +823,7 @@ void PairSPHKorteweg::coefficients_range(int iifrom, int iito, double &energy)
     esum += phi;
     if (eflag_atom) eatom[i] += phi;
   }
-  energy += esum;
+  acc.energy += esum;
 }
 
 /* ----------------------------------------------------------------------
@@ -698,42 +831,135 @@ void PairSPHKorteweg::coefficients_range(int iifrom, int iito, double &energy)
    (48 instantiations: noise implies friction; no friction or noise while minimizing)
 ------------------------------------------------------------------------- */
 
+// the instantiations of force_range by variant key: entry K has the template
+// arguments whose variant_key is K (the digits of K, checked against the key)
+struct PairSPHKorteweg::ForceTable {
+  using Fn = void (PairSPHKorteweg::*)(int, int, Accum &);
+  template <int K> static constexpr Fn entry()
+  {
+    constexpr int STAB = K % 2, SPLIT = K / 2 % 2, FRMODE = K / 4 % NFRMODE;
+    constexpr int NEWTON = K / (4 * NFRMODE) % 2, EVTALLY = K / (8 * NFRMODE);
+    static_assert(variant_key(EVTALLY, NEWTON, FRMODE, SPLIT, STAB) == K,
+                  "force variant: the digits do not give the key back");
+    return &PairSPHKorteweg::force_range<EVTALLY, NEWTON, FRMODE, SPLIT, STAB>;
+  }
+  template <std::size_t... K>
+  static constexpr std::array<Fn, sizeof...(K)> make(std::index_sequence<K...>)
+  {
+    return {{entry<(int) K>()...}};
+  }
+  static const std::array<Fn, NVARIANT> table;
+};
+const std::array<PairSPHKorteweg::ForceTable::Fn, NVARIANT> PairSPHKorteweg::ForceTable::table =
+    PairSPHKorteweg::ForceTable::make(std::make_index_sequence<NVARIANT>{});
+
+// FR_NONE without eta and while minimizing, FR_NOISE with eta and k_B T > 0
+int PairSPHKorteweg::friction_mode() const
+{
+  const int minimizing = update->whichflag == 2;
+  if (!friction_flag || minimizing) return FR_NONE;
+  return kT > 0.0 ? FR_NOISE : FR_FRICTION;
+}
+
 void PairSPHKorteweg::dispatch_force(int iifrom, int iito, Accum &acc)
 {
-  const int evt = vflag_either ? 1 : 0;
-  const int newton = force->newton_pair ? 1 : 0;
-  const int minimizing = update->whichflag == 2;
-  const int frmode = (!friction_flag || minimizing) ? 0 : (kT > 0.0 ? 2 : 1);
-  const int split = split_flag;
-  const int st = stab > 0.0 ? 1 : 0;
-  const int key = (((evt * 2 + newton) * 3 + frmode) * 2 + split) * 2 + st;
-
-#define SPHK_CASE(E, N, F, S, T)                                                                \
-  case (((E * 2 + N) * 3 + F) * 2 + S) * 2 + T:                                                \
-    force_range<E, N, F, S, T>(iifrom, iito, acc);                                             \
-    break;
-#define SPHK_CASE_T(E, N, F, S) SPHK_CASE(E, N, F, S, 0) SPHK_CASE(E, N, F, S, 1)
-#define SPHK_CASE_S(E, N, F) SPHK_CASE_T(E, N, F, 0) SPHK_CASE_T(E, N, F, 1)
-#define SPHK_CASE_F(E, N) SPHK_CASE_S(E, N, 0) SPHK_CASE_S(E, N, 1) SPHK_CASE_S(E, N, 2)
-  switch (key) {
-    SPHK_CASE_F(0, 0)
-    SPHK_CASE_F(0, 1)
-    SPHK_CASE_F(1, 0)
-    SPHK_CASE_F(1, 1)
-    default:
-      error->one(FLERR, "Pair sph/korteweg: internal error, no force variant {}", key);
-  }
-#undef SPHK_CASE_F
-#undef SPHK_CASE_S
-#undef SPHK_CASE_T
-#undef SPHK_CASE
+  const int key = variant_key(vflag_either ? 1 : 0, force->newton_pair ? 1 : 0, friction_mode(),
+                              split_flag ? 1 : 0, stab > 0.0 ? 1 : 0);
+  (this->*ForceTable::table[key])(iifrom, iito, acc);
 }
+
+/* ----------------------------------------------------------------------
+   the pair noise of one call (FR_NOISE): the force on i of the pair (i, j),
+   sqrt(2 kT gamma/dt) B xi with B B^T = alpha (I - e e) + (alpha + beta) e e;
+   the numbers xi belong to the pair (min tag, max tag), so j gets the opposite
+------------------------------------------------------------------------- */
+
+namespace {
+struct PairNoise {
+  double pref;             // sqrt(2 kT / dt)
+  double sq_a, sq_ab;      // sqrt(alpha), sqrt(alpha + beta)
+  uint64_t seed, step, skey;    // the key of the numbers: seed (epoch), step, step_key
+  int uniform, dim;
+
+  // inlined into force_range as the code it replaces was (GCC would call it otherwise)
+  [[gnu::always_inline]] inline void force(tagint ti, tagint tj, double dx, double dy, double dz,
+                                           double rsq, double gam, double fn[3]) const
+  {
+    double g[3];
+    const bool lo = ti < tj;    // the pair's numbers belong to (min tag, max tag)
+    const double sgn = lo ? 1.0 : -1.0;
+    const uint64_t ta = (uint64_t) (lo ? ti : tj), tb = (uint64_t) (lo ? tj : ti);
+    if (uniform) {    // default: uniform numbers of unit variance (cheap)
+      if (dim == 2)
+        pair_uniform<2>(skey, ta, tb, g);    // g[2] = 0
+      else
+        pair_uniform<3>(skey, ta, tb, g);
+    } else if (dim == 2)    // 'noise gaussian': Box-Muller
+      pair_gauss<2>(seed, step, ta, tb, g);
+    else
+      pair_gauss<3>(seed, step, ta, tb, g);
+    const double amp = sgn * pref * std::sqrt(gam);
+    const double eg = rsq > 0.0 ? (dx * g[0] + dy * g[1] + dz * g[2]) / rsq : 0.0;
+    const double cpar = (sq_ab - sq_a) * eg;
+    fn[0] = amp * (sq_a * g[0] + cpar * dx);
+    fn[1] = amp * (sq_a * g[1] + cpar * dy);
+    fn[2] = amp * (sq_a * g[2] + cpar * dz);
+  }
+};
+
+/* the momentum flux of the pair (i, j) with force (fx, fy, fz) on i into the global
+   (vir) and per-atom (va) virial: component (a, b) = r_b f_a is the flux of
+   a-momentum through planes normal to b, so xy = y f_x is the shear stress of a
+   flow u_x(y) (fix deform xy, Green-Kubo of pxy).  The pair forces are not central
+   (friction's alpha term, the Korteweg h-term): Pair::ev_tally_xyz's x f_y would
+   miss the alpha part of the viscous stress.  Diagonal as usual.  Per atom: half
+   to i, half to j (of those this rank owns with newton off). */
+template <int NEWTON>
+inline void tally_flux(int i, int j, int nlocal, bool jown, double dx, double dy, double dz,
+                       double fx, double fy, double fz, int vglobal, int vatomf, double vir[6],
+                       double (*va)[6])
+{
+  const double v0 = dx * fx, v1 = dy * fy, v2 = dz * fz;
+  const double v3 = dy * fx, v4 = dz * fx, v5 = dz * fy;
+  if (vglobal) {
+    const double s = NEWTON ? 1.0 : 0.5 * ((i < nlocal) + (j < nlocal));
+    vir[0] += s * v0;
+    vir[1] += s * v1;
+    vir[2] += s * v2;
+    vir[3] += s * v3;
+    vir[4] += s * v4;
+    vir[5] += s * v5;
+  }
+  if (vatomf) {
+    if (NEWTON || i < nlocal) {
+      va[i][0] += 0.5 * v0;
+      va[i][1] += 0.5 * v1;
+      va[i][2] += 0.5 * v2;
+      va[i][3] += 0.5 * v3;
+      va[i][4] += 0.5 * v4;
+      va[i][5] += 0.5 * v5;
+    }
+    if (jown) {
+      va[j][0] += 0.5 * v0;
+      va[j][1] += 0.5 * v1;
+      va[j][2] += 0.5 * v2;
+      va[j][3] += 0.5 * v3;
+      va[j][4] += 0.5 * v4;
+      va[j][5] += 0.5 * v5;
+    }
+  }
+}
+}    // namespace
 
 /* ----------------------------------------------------------------------
    pair forces
    EVTALLY: pairwise virial tally (newton off, or per-atom virial requested)
-   NEWTON: newton_pair; FRMODE: 0 none, 1 friction, 2 friction + noise;
+   NEWTON: newton_pair; FRMODE: FR_NONE, FR_FRICTION, FR_NOISE (friction + noise);
    SPLIT: keep the parts; STAB: the 'stabilize' pair term (b_i + b_j) g1 r
+   One function (about 140 lines) on purpose: the loop over the pairs is the cost of
+   the style, and each term of a pair (conservative, mu, friction, noise, virial) is
+   a compile-time branch of the same loop body that reuses the pair's dx, rsq, g1;
+   the noise draw and the virial tally are inlined helpers (PairNoise, tally_flux).
 ------------------------------------------------------------------------- */
 
 template <int EVTALLY, int NEWTON, int FRMODE, int SPLIT, int STAB>
@@ -745,8 +971,8 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
   const int nlocal = atom->nlocal;
   const int dim = domain->dimension;
   const int *ilist = list->ilist;
-  constexpr int FRICTION = FRMODE >= 1;
-  constexpr int NOISE = FRMODE == 2;
+  constexpr int FRICTION = FRMODE >= FR_FRICTION;
+  constexpr int NOISE = FRMODE == FR_NOISE;
 
   double(*f)[3] = acc.f;
   double(*fc)[3] = acc.fc;
@@ -758,12 +984,15 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 
   // friction tensor alpha I + beta e e with alpha = 1, beta = d + 2 (see doc)
   const double alpha = 1.0, beta = dim + 2.0;
-  const double sq_a = std::sqrt(alpha), sq_ab = std::sqrt(alpha + beta);
-  const double noise_pref = NOISE ? std::sqrt(2.0 * kT / update->dt) : 0.0;
-  const uint64_t useed = noise_seed();
-  const uint64_t step = (uint64_t) update->ntimestep;
-  const uint64_t skey = step_key(useed, step);
-  const int unoise = noise_uniform;
+  PairNoise noise;
+  noise.pref = NOISE ? std::sqrt(2.0 * kT / update->dt) : 0.0;
+  noise.sq_a = std::sqrt(alpha);
+  noise.sq_ab = std::sqrt(alpha + beta);
+  noise.seed = noise_seed();
+  noise.step = (uint64_t) update->ntimestep;
+  noise.skey = step_key(noise.seed, noise.step);
+  noise.uniform = noise_uniform;
+  noise.dim = dim;
 
   for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
@@ -833,27 +1062,11 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
         }
 
         if (NOISE) {
-          // B xi with B B^T = alpha (I - e e) + (alpha + beta) e e
-          double g[3];
-          const tagint ti = tag[i], tj = tag[j];
-          const bool lo = ti < tj;    // the pair's numbers belong to (min tag, max tag)
-          const double sgn = lo ? 1.0 : -1.0;
-          const uint64_t ta = (uint64_t) (lo ? ti : tj), tb = (uint64_t) (lo ? tj : ti);
-          if (unoise) {    // default: uniform numbers of unit variance (cheap)
-            if (dim == 2)
-              pair_uniform<2>(skey, ta, tb, g);    // g[2] = 0
-            else
-              pair_uniform<3>(skey, ta, tb, g);
-          } else if (dim == 2)    // 'noise gaussian': Box-Muller
-            pair_gauss<2>(useed, step, ta, tb, g);
-          else
-            pair_gauss<3>(useed, step, ta, tb, g);
-          const double amp = sgn * noise_pref * std::sqrt(gam);
-          const double eg = rsq > 0.0 ? (dx * g[0] + dy * g[1] + dz * g[2]) / rsq : 0.0;
-          const double cpar = (sq_ab - sq_a) * eg;
-          fx += amp * (sq_a * g[0] + cpar * dx);
-          fy += amp * (sq_a * g[1] + cpar * dy);
-          fz += amp * (sq_a * g[2] + cpar * dz);
+          double fn[3];
+          noise.force(tag[i], tag[j], dx, dy, dz, rsq, gam, fn);
+          fx += fn[0];
+          fy += fn[1];
+          fz += fn[2];
         }
       }
 
@@ -875,42 +1088,8 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
           fc[j][2] -= fcz;
         }
       }
-      if (EVTALLY) {
-        // the momentum flux of the pair: component (a, b) = r_b f_a is the flux of
-        // a-momentum through planes normal to b, so xy = y f_x is the shear stress of a
-        // flow u_x(y) (fix deform xy, Green-Kubo of pxy).  The pair forces are not
-        // central (friction's alpha term, the Korteweg h-term): Pair::ev_tally_xyz's
-        // x f_y would miss the alpha part of the viscous stress.  Diagonal as usual.
-        const double v0 = dx * fx, v1 = dy * fy, v2 = dz * fz;
-        const double v3 = dy * fx, v4 = dz * fx, v5 = dz * fy;
-        if (vglobal) {
-          const double s = NEWTON ? 1.0 : 0.5 * ((i < nlocal) + (j < nlocal));
-          vir[0] += s * v0;
-          vir[1] += s * v1;
-          vir[2] += s * v2;
-          vir[3] += s * v3;
-          vir[4] += s * v4;
-          vir[5] += s * v5;
-        }
-        if (vatomf) {
-          if (NEWTON || i < nlocal) {
-            va[i][0] += 0.5 * v0;
-            va[i][1] += 0.5 * v1;
-            va[i][2] += 0.5 * v2;
-            va[i][3] += 0.5 * v3;
-            va[i][4] += 0.5 * v4;
-            va[i][5] += 0.5 * v5;
-          }
-          if (jown) {
-            va[j][0] += 0.5 * v0;
-            va[j][1] += 0.5 * v1;
-            va[j][2] += 0.5 * v2;
-            va[j][3] += 0.5 * v3;
-            va[j][4] += 0.5 * v4;
-            va[j][5] += 0.5 * v5;
-          }
-        }
-      }
+      if (EVTALLY)
+        tally_flux<NEWTON>(i, j, nlocal, jown, dx, dy, dz, fx, fy, fz, vglobal, vatomf, vir, va);
     }
     f[i][0] += fxi;
     f[i][1] += fyi;
@@ -929,201 +1108,277 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 }
 
 /* ----------------------------------------------------------------------
-   pair_style sph/korteweg sigma S kappa K fe doublewell A rv rl | fe vdw kT a b
-                           [cutoff rc] [kernel tapered|gaussian] [eta ev el]
-                           [etarho r1 r2] [temp kT seed N] [noise uniform|gaussian]
-                           [pb P0] [stabilize eps] [images K] [split yes|no]
-   each keyword at most once
+   the pair_style defaults (doc "Default"), for the constructor and each pair_style
+   command; sigma, kappa < 0: not given (required); cut_global < 0: not given
+   (3 sigma, settings_finish); etarho: not given (settings_finish)
 ------------------------------------------------------------------------- */
 
-void PairSPHKorteweg::settings(int narg, char **arg)
+void PairSPHKorteweg::set_defaults()
 {
   sigma = -1.0;
   kappa = -1.0;
   cut_global = -1.0;
+  fe = FreeEnergy();
+  taper_flag = 1;    // kernel tapered (C^2 at the cutoff, energy-conserving)
+  pb = 0.0;
+  stab = 0.0;
   friction_flag = 0;
-  kT = 0.0;
+  visc = Viscosity();
+  kT = 0.0;    // no noise
   temp_T = -1.0;
   seed = 0;
+  noise_uniform = 1;    // pair noise from uniform numbers of unit variance
   noise_epoch = 0;
   noise_last = -1;
   warned_epoch = 0;
   split_flag = 0;
-  taper_flag = 1;    // default kernel: tapered (C^2 at the cutoff, energy-conserving)
-  noise_uniform = 1;    // default pair noise: uniform numbers of unit variance
-  pb = 0.0;
-  stab = 0.0;
   nimages = 1;
-  fe = FreeEnergy();
-  visc = Viscosity();
+}
+
+/* ----------------------------------------------------------------------
+   pair_style sph/korteweg sigma S kappa K fe doublewell A rv rl | fe vdw kT a b
+                           [cutoff rc] [kernel tapered|gaussian] [eta ev el]
+                           [etarho r1 r2] [temp T seed N | kt E seed N]
+                           [noise uniform|gaussian] [pb P0] [stabilize eps]
+                           [images K] [split yes|no]
+   each keyword at most once; each group of keywords has its function, which
+   returns the number of arguments it took (0: not one of its keywords)
+------------------------------------------------------------------------- */
+
+// one pair_style command: its arguments, the keywords seen, and the values that
+// settings_finish needs
+struct PairSPHKorteweg::SettingsArgs {
+  LAMMPS *lmp;
+  int narg;
+  char **arg;
+  std::string seen = " ";
   int have_fe = 0, have_etarho = 0, have_cutoff = 0;
   double eta1 = 0.0, eta2 = 0.0, er1 = 0.0, er2 = 0.0;
-  std::string seen = " ";
 
-  auto need = [&](int iarg, int n, const char *kw) {
+  bool saw(const char *kw) const { return seen.find(std::string(" ") + kw + " ") != std::string::npos; }
+  // keyword arg[iarg] needs n values
+  void need(int iarg, int n, const char *kw) const
+  {
     if (iarg + n >= narg)
-      error->all(FLERR, "Pair style sph/korteweg: keyword '{}' needs {} value(s)", kw, n);
-  };
+      lmp->error->all(FLERR, "Pair style sph/korteweg: keyword '{}' needs {} value(s)", kw, n);
+  }
+  double number(int i) const { return utils::numeric(FLERR, arg[i], false, lmp); }
   // a keyword with two values: 1 for 'yes', 0 for 'no'
-  auto either = [&](int iarg, const char *kw, const char *yes, const char *no) {
+  int either(int iarg, const char *kw, const char *yes, const char *no) const
+  {
     need(iarg, 1, kw);
     const std::string v = arg[iarg + 1];
     if (v == yes) return 1;
     if (v == no) return 0;
-    error->all(FLERR, "Pair style sph/korteweg: unknown {} '{}' (use {} or {})", kw, v, yes, no);
+    lmp->error->all(FLERR, "Pair style sph/korteweg: unknown {} '{}' (use {} or {})", kw, v, yes,
+                    no);
     return 0;
-  };
+  }
+};
 
+void PairSPHKorteweg::settings(int narg, char **arg)
+{
+  set_defaults();
+  SettingsArgs a{lmp, narg, arg};
   int iarg = 0;
   while (iarg < narg) {
     const std::string kw = arg[iarg];
-    if (seen.find(" " + kw + " ") != std::string::npos)
+    if (a.saw(kw.c_str()))
       error->all(FLERR, "Pair style sph/korteweg: keyword '{}' given twice", kw);
-    seen += kw + " ";
-    if (kw == "sigma") {
-      need(iarg, 1, "sigma");
-      sigma = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      if (sigma <= 0.0)
-        error->all(FLERR, "Pair style sph/korteweg: sigma = {} must be > 0", arg[iarg + 1]);
-      iarg += 2;
-    } else if (kw == "kappa") {
-      need(iarg, 1, "kappa");
-      kappa = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      if (kappa < 0.0)
-        error->all(FLERR, "Pair style sph/korteweg: kappa = {} must be >= 0", arg[iarg + 1]);
-      iarg += 2;
-    } else if (kw == "fe") {
-      need(iarg, 1, "fe");
-      const std::string model = arg[iarg + 1];
-      if (model == "doublewell") {
-        need(iarg, 4, "fe doublewell");
-        fe.model = 0;
-        fe.A = utils::numeric(FLERR, arg[iarg + 2], false, lmp);
-        fe.rv = utils::numeric(FLERR, arg[iarg + 3], false, lmp);
-        fe.rl = utils::numeric(FLERR, arg[iarg + 4], false, lmp);
-        if (fe.A <= 0.0)
-          error->all(FLERR, "Pair style sph/korteweg: double-well A = {} must be > 0",
-                     arg[iarg + 2]);
-        if (fe.rv < 0.0)
-          error->all(FLERR, "Pair style sph/korteweg: vapor density rho_v = {} must be >= 0",
-                     arg[iarg + 3]);
-        if (fe.rv >= fe.rl)
-          error->all(FLERR,
-                     "Pair style sph/korteweg: vapor density rho_v = {} must be smaller than "
-                     "liquid density rho_l = {}",
-                     arg[iarg + 3], arg[iarg + 4]);
-        iarg += 5;
-      } else if (model == "vdw") {
-        need(iarg, 4, "fe vdw");
-        fe.model = 1;
-        fe.kT = utils::numeric(FLERR, arg[iarg + 2], false, lmp);
-        fe.a = utils::numeric(FLERR, arg[iarg + 3], false, lmp);
-        fe.b = utils::numeric(FLERR, arg[iarg + 4], false, lmp);
-        if (fe.kT <= 0.0)
-          error->all(FLERR, "Pair style sph/korteweg: van der Waals kT = {} must be > 0",
-                     arg[iarg + 2]);
-        if (fe.a < 0.0)
-          error->all(FLERR, "Pair style sph/korteweg: van der Waals a = {} must be >= 0",
-                     arg[iarg + 3]);
-        if (fe.b <= 0.0)
-          error->all(FLERR, "Pair style sph/korteweg: van der Waals b = {} must be > 0",
-                     arg[iarg + 4]);
-        iarg += 5;
-      } else
-        error->all(FLERR,
-                   "Pair style sph/korteweg: unknown free-energy model '{}' (use doublewell "
-                   "or vdw)",
-                   model);
-      have_fe = 1;
-    } else if (kw == "cutoff") {
-      need(iarg, 1, "cutoff");
-      cut_global = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      have_cutoff = 1;
-      iarg += 2;
-    } else if (kw == "eta") {
-      need(iarg, 2, "eta");
-      eta1 = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      eta2 = utils::numeric(FLERR, arg[iarg + 2], false, lmp);
-      if (eta1 < 0.0 || eta2 < 0.0)
-        error->all(FLERR, "Pair style sph/korteweg: eta values {} {} must be >= 0",
-                   arg[iarg + 1], arg[iarg + 2]);
-      friction_flag = 1;
-      iarg += 3;
-    } else if (kw == "etarho") {
-      need(iarg, 2, "etarho");
-      er1 = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      er2 = utils::numeric(FLERR, arg[iarg + 2], false, lmp);
-      if (er1 >= er2)
-        error->all(FLERR, "Pair style sph/korteweg: etarho {} {} must be increasing",
-                   arg[iarg + 1], arg[iarg + 2]);
-      have_etarho = 1;
-      iarg += 3;
-    } else if (kw == "temp" || kw == "kt") {
-      // temp T: a temperature (k_B T = force->boltz T, as pair dpd and sdpd take it);
-      // kt E: the same noise with k_B T given as an energy (what 'temp' meant before 0.6)
-      const bool as_temp = kw == "temp";
-      const char *form = as_temp ? "temp T seed N" : "kt E seed N";
-      if (seen.find(as_temp ? " kt " : " temp ") != std::string::npos)
-        error->all(FLERR, "Pair style sph/korteweg: give the noise temperature once, with "
-                          "'temp T' (a temperature) or 'kt E' (an energy), not both");
-      need(iarg, 3, kw.c_str());
-      const double val = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      if (!(val >= 0.0) || !std::isfinite(val))
-        error->all(FLERR, "Pair style sph/korteweg: noise {} {} = {} must be finite and >= 0",
-                   as_temp ? "temperature" : "energy", as_temp ? "T" : "kT", arg[iarg + 1]);
-      if (as_temp) {
-        temp_T = val;
-        kT = force->boltz * val;    // again in init_style, with the units of the run
-      } else {
-        temp_T = -1.0;
-        kT = val;
-      }
-      if (strcmp(arg[iarg + 2], "seed") != 0)
-        error->all(FLERR, "Pair style sph/korteweg: expected '{}', got '{}'", form,
-                   arg[iarg + 2]);
-      seed = utils::inumeric(FLERR, arg[iarg + 3], false, lmp);
-      if (seed <= 0)
-        error->all(FLERR, "Pair style sph/korteweg: seed = {} must be a positive integer",
-                   arg[iarg + 3]);
-      iarg += 4;
-    } else if (kw == "kernel") {
-      taper_flag = either(iarg, "kernel", "tapered", "gaussian");
-      iarg += 2;
-    } else if (kw == "noise") {
-      noise_uniform = either(iarg, "noise", "uniform", "gaussian");
-      iarg += 2;
-    } else if (kw == "pb") {
-      need(iarg, 1, "pb");
-      pb = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      iarg += 2;
-    } else if (kw == "stabilize") {
-      need(iarg, 1, "stabilize");
-      stab = utils::numeric(FLERR, arg[iarg + 1], false, lmp);
-      if (!(stab >= 0.0))
-        error->all(FLERR, "Pair style sph/korteweg: stabilize = {} must be >= 0",
-                   arg[iarg + 1]);
-      iarg += 2;
-    } else if (kw == "images") {
-      need(iarg, 1, "images");
-      nimages = utils::inumeric(FLERR, arg[iarg + 1], false, lmp);
-      if (nimages < 1)
-        error->all(FLERR, "Pair style sph/korteweg: images = {} must be a positive integer",
-                   arg[iarg + 1]);
-      iarg += 2;
-    } else if (kw == "split") {
-      need(iarg, 1, "split");
-      split_flag = utils::logical(FLERR, arg[iarg + 1], false, lmp);
-      iarg += 2;
-    } else
-      error->all(FLERR, "Pair style sph/korteweg: unknown keyword '{}'", kw);
+    a.seen += kw + " ";
+    int used = settings_energy(a, iarg);
+    if (!used) used = settings_model(a, iarg);
+    if (!used) used = settings_dissipation(a, iarg);
+    if (!used) used = settings_output(a, iarg);
+    if (!used) error->all(FLERR, "Pair style sph/korteweg: unknown keyword '{}'", kw);
+    iarg += used;
   }
+  settings_finish(a);
+  make_storage();
+}
 
+// F_h but the bulk model: sigma, kappa, cutoff, kernel, pb, stabilize
+int PairSPHKorteweg::settings_energy(SettingsArgs &a, int iarg)
+{
+  const std::string kw = a.arg[iarg];
+  char **arg = a.arg;
+  if (kw == "sigma") {
+    a.need(iarg, 1, "sigma");
+    sigma = a.number(iarg + 1);
+    if (sigma <= 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: sigma = {} must be > 0", arg[iarg + 1]);
+    return 2;
+  }
+  if (kw == "kappa") {
+    a.need(iarg, 1, "kappa");
+    kappa = a.number(iarg + 1);
+    if (kappa < 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: kappa = {} must be >= 0", arg[iarg + 1]);
+    return 2;
+  }
+  if (kw == "cutoff") {
+    a.need(iarg, 1, "cutoff");
+    cut_global = a.number(iarg + 1);
+    a.have_cutoff = 1;
+    return 2;
+  }
+  if (kw == "kernel") {
+    taper_flag = a.either(iarg, "kernel", "tapered", "gaussian");
+    return 2;
+  }
+  if (kw == "pb") {
+    a.need(iarg, 1, "pb");
+    pb = a.number(iarg + 1);
+    return 2;
+  }
+  if (kw == "stabilize") {
+    a.need(iarg, 1, "stabilize");
+    stab = a.number(iarg + 1);
+    if (!(stab >= 0.0))
+      error->all(FLERR, "Pair style sph/korteweg: stabilize = {} must be >= 0", arg[iarg + 1]);
+    return 2;
+  }
+  return 0;
+}
+
+// the bulk model: fe doublewell A rho_v rho_l | fe vdw kT a b
+int PairSPHKorteweg::settings_model(SettingsArgs &a, int iarg)
+{
+  if (strcmp(a.arg[iarg], "fe") != 0) return 0;
+  char **arg = a.arg;
+  a.need(iarg, 1, "fe");
+  const std::string model = arg[iarg + 1];
+  if (model == "doublewell") {
+    a.need(iarg, 4, "fe doublewell");
+    fe.model = Model::DOUBLEWELL;
+    fe.A = a.number(iarg + 2);
+    fe.rv = a.number(iarg + 3);
+    fe.rl = a.number(iarg + 4);
+    if (fe.A <= 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: double-well A = {} must be > 0", arg[iarg + 2]);
+    if (fe.rv < 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: vapor density rho_v = {} must be >= 0",
+                 arg[iarg + 3]);
+    if (fe.rv >= fe.rl)
+      error->all(FLERR,
+                 "Pair style sph/korteweg: vapor density rho_v = {} must be smaller than "
+                 "liquid density rho_l = {}",
+                 arg[iarg + 3], arg[iarg + 4]);
+  } else if (model == "vdw") {
+    a.need(iarg, 4, "fe vdw");
+    fe.model = Model::VDW;
+    fe.kT = a.number(iarg + 2);
+    fe.a = a.number(iarg + 3);
+    fe.b = a.number(iarg + 4);
+    if (fe.kT <= 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: van der Waals kT = {} must be > 0",
+                 arg[iarg + 2]);
+    if (fe.a < 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: van der Waals a = {} must be >= 0",
+                 arg[iarg + 3]);
+    if (fe.b <= 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: van der Waals b = {} must be > 0",
+                 arg[iarg + 4]);
+  } else
+    error->all(FLERR,
+               "Pair style sph/korteweg: unknown free-energy model '{}' (use doublewell "
+               "or vdw)",
+               model);
+  a.have_fe = 1;
+  return 5;
+}
+
+// friction and noise: eta, etarho, temp | kt, noise
+int PairSPHKorteweg::settings_dissipation(SettingsArgs &a, int iarg)
+{
+  const std::string kw = a.arg[iarg];
+  char **arg = a.arg;
+  if (kw == "eta") {
+    a.need(iarg, 2, "eta");
+    a.eta1 = a.number(iarg + 1);
+    a.eta2 = a.number(iarg + 2);
+    if (a.eta1 < 0.0 || a.eta2 < 0.0)
+      error->all(FLERR, "Pair style sph/korteweg: eta values {} {} must be >= 0", arg[iarg + 1],
+                 arg[iarg + 2]);
+    friction_flag = 1;
+    return 3;
+  }
+  if (kw == "etarho") {
+    a.need(iarg, 2, "etarho");
+    a.er1 = a.number(iarg + 1);
+    a.er2 = a.number(iarg + 2);
+    if (a.er1 >= a.er2)
+      error->all(FLERR, "Pair style sph/korteweg: etarho {} {} must be increasing",
+                 arg[iarg + 1], arg[iarg + 2]);
+    a.have_etarho = 1;
+    return 3;
+  }
+  if (kw == "temp" || kw == "kt") {
+    // temp T: a temperature (k_B T = force->boltz T, as pair dpd and sdpd take it);
+    // kt E: the same noise with k_B T given as an energy (what 'temp' meant before 0.6)
+    const bool as_temp = kw == "temp";
+    const char *form = as_temp ? "temp T seed N" : "kt E seed N";
+    if (a.saw(as_temp ? "kt" : "temp"))
+      error->all(FLERR, "Pair style sph/korteweg: give the noise temperature once, with "
+                        "'temp T' (a temperature) or 'kt E' (an energy), not both");
+    a.need(iarg, 3, kw.c_str());
+    const double val = a.number(iarg + 1);
+    if (!(val >= 0.0) || !std::isfinite(val))
+      error->all(FLERR, "Pair style sph/korteweg: noise {} {} = {} must be finite and >= 0",
+                 as_temp ? "temperature" : "energy", as_temp ? "T" : "kT", arg[iarg + 1]);
+    if (as_temp) {
+      temp_T = val;
+      kT = force->boltz * val;    // again in init_style, with the units of the run
+    } else {
+      temp_T = -1.0;
+      kT = val;
+    }
+    if (strcmp(arg[iarg + 2], "seed") != 0)
+      error->all(FLERR, "Pair style sph/korteweg: expected '{}', got '{}'", form, arg[iarg + 2]);
+    seed = utils::inumeric(FLERR, arg[iarg + 3], false, lmp);
+    if (seed <= 0)
+      error->all(FLERR, "Pair style sph/korteweg: seed = {} must be a positive integer",
+                 arg[iarg + 3]);
+    return 4;
+  }
+  if (kw == "noise") {
+    noise_uniform = a.either(iarg, "noise", "uniform", "gaussian");
+    return 2;
+  }
+  return 0;
+}
+
+// what a call writes: split, images
+int PairSPHKorteweg::settings_output(SettingsArgs &a, int iarg)
+{
+  const std::string kw = a.arg[iarg];
+  char **arg = a.arg;
+  if (kw == "images") {
+    a.need(iarg, 1, "images");
+    nimages = utils::inumeric(FLERR, arg[iarg + 1], false, lmp);
+    if (nimages < 1)
+      error->all(FLERR, "Pair style sph/korteweg: images = {} must be a positive integer",
+                 arg[iarg + 1]);
+    return 2;
+  }
+  if (kw == "split") {
+    a.need(iarg, 1, "split");
+    split_flag = utils::logical(FLERR, arg[iarg + 1], false, lmp);
+    return 2;
+  }
+  return 0;
+}
+
+// the required keywords, the defaults that depend on other values, the
+// combinations, the multi-image buffers and the viscosity law
+void PairSPHKorteweg::settings_finish(SettingsArgs &a)
+{
   if (sigma < 0.0) error->all(FLERR, "Pair style sph/korteweg: missing 'sigma' keyword");
   if (kappa < 0.0) error->all(FLERR, "Pair style sph/korteweg: missing 'kappa' keyword");
-  if (!have_fe)
+  if (!a.have_fe)
     error->all(FLERR, "Pair style sph/korteweg: missing 'fe doublewell A rho_v rho_l' "
                       "(or 'fe vdw kT a b')");
-  if (!have_cutoff) cut_global = 3.0 * sigma;
+  if (!a.have_cutoff) cut_global = 3.0 * sigma;
   if (nimages > 1 && !split_flag)
     error->all(FLERR, "Pair style sph/korteweg: 'images {}' needs 'split yes' (the per-image "
                       "outputs are the split forces)", nimages);
@@ -1144,28 +1399,27 @@ void PairSPHKorteweg::settings(int narg, char **arg)
     error->all(FLERR, "Pair style sph/korteweg: noise (k_B T = {}) needs friction: add 'eta'", kT);
 
   if (friction_flag) {
-    if (!have_etarho) {
-      if (fe.model == 0) {
-        er1 = fe.rv;
-        er2 = fe.rl;
-      } else if (eta1 != eta2)
+    // etarho not given: the double well's rho_v, rho_l; with vdw only one viscosity
+    if (!a.have_etarho) {
+      if (fe.model == Model::DOUBLEWELL) {
+        a.er1 = fe.rv;
+        a.er2 = fe.rl;
+      } else if (a.eta1 != a.eta2)
         error->all(FLERR, "Pair style sph/korteweg: with 'fe vdw' and eta {} != {} give the "
                           "densities of the two viscosities with 'etarho r1 r2'",
-                   eta1, eta2);
+                   a.eta1, a.eta2);
       else {
-        er1 = 0.0;
-        er2 = 1.0;
+        a.er1 = 0.0;
+        a.er2 = 1.0;
       }
     }
-    visc.eta1 = eta1;
-    visc.eta2 = eta2;
-    visc.r1 = er1;
-    visc.r2 = er2;
-    visc.etamin = eta1 < eta2 ? eta1 : eta2;
+    visc.eta1 = a.eta1;
+    visc.eta2 = a.eta2;
+    visc.r1 = a.er1;
+    visc.r2 = a.er2;
+    visc.etamin = a.eta1 < a.eta2 ? a.eta1 : a.eta2;
   }
   warned_energy = warned_min = warned_cut = 0;
-
-  make_storage();
 }
 
 /* ---------------------------------------------------------------------- */
@@ -1327,7 +1581,8 @@ void PairSPHKorteweg::write_restart_settings(FILE *fp)
   const double d[14] = {sigma, kappa, cut_global, fe.A,      fe.rv,     fe.rl, fe.kT,
                         fe.a,  fe.b,  kT,         visc.eta1, visc.eta2, pb,    stab};
   const double dv[3] = {visc.r1, visc.r2, visc.etamin};
-  const int n[6] = {fe.model, friction_flag, seed, split_flag, taper_flag, noise_uniform};
+  const int n[6] = {static_cast<int>(fe.model), friction_flag, seed, split_flag, taper_flag,
+                    noise_uniform};
   fwrite(&version, sizeof(int), 1, fp);
   fwrite(d, sizeof(double), 14, fp);
   fwrite(dv, sizeof(double), 3, fp);
@@ -1394,7 +1649,10 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
   visc.r1 = dv[0];
   visc.r2 = dv[1];
   visc.etamin = dv[2];
-  fe.model = n[0];
+  if (n[0] != static_cast<int>(Model::DOUBLEWELL) && n[0] != static_cast<int>(Model::VDW))
+    error->all(FLERR, "Pair sph/korteweg: restart settings name free-energy model {}, not one "
+                      "of this version", n[0]);
+  fe.model = static_cast<Model>(n[0]);
   friction_flag = n[1];
   seed = n[2];
   split_flag = n[3];
@@ -1537,7 +1795,8 @@ double PairSPHKorteweg::memory_usage()
 {
   return (double) nmax * 13 * sizeof(double) +
       (double) maxpair * (sizeof(int) + sizeof(double)) +
-      (double) maxfirst * 2 * sizeof(bigint) + Pair::memory_usage();
+      (double) maxfirst * 2 * sizeof(bigint) +
+      (double) NPER * nall_alloc * nthr_alloc * sizeof(double) + Pair::memory_usage();
 }
 
 /* ---------------------------------------------------------------------- */

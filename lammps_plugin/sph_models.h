@@ -98,18 +98,22 @@ struct Kernel {
   }
 };
 
-/* Bulk free-energy density f(rho) (energy / volume) and its derivative.
-   model 0: double well  f = A (rho - rv)^2 (rho - rl)^2
-   model 1: van der Waals f = kT rho ln(rho / (1 - b rho)) - a rho^2 */
+/* The bulk models of 'fe'; the numbers are those of the restart files. */
+enum class Model : int {
+  DOUBLEWELL = 0,    // f = A (rho - rv)^2 (rho - rl)^2
+  VDW = 1            // van der Waals: f = kT rho ln(rho / (1 - b rho)) - a rho^2
+};
+
+/* Bulk free-energy density f(rho) (energy / volume) of the model and its derivative. */
 struct FreeEnergy {
-  int model = 0;
+  Model model = Model::DOUBLEWELL;
   double A = 0.0, rv = 0.0, rl = 0.0;    // double well
   double kT = 0.0, a = 0.0, b = 0.0;     // van der Waals
 
   // returns f(rho), stores f'(rho) in df
   inline double eval(double rho, double &df) const
   {
-    if (model == 0) {
+    if (model == Model::DOUBLEWELL) {
       const double u = rho - rv, w = rho - rl;
       df = 2.0 * A * u * w * (u + w);
       return A * u * u * w * w;

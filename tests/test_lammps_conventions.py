@@ -17,8 +17,12 @@ from pyworkflow.kernel import Kernel
 STYLE = "sph/korteweg sigma 0.6 kappa 1.0 fe doublewell 0.5 1.0 3.0"
 
 
-def new(log=None):
-    return lammps.lammps(cmdargs=["-log", log or "none", "-screen", "none", "-nocite"])
+OMP = ["-sf", "omp", "-pk", "omp", "2"]  # sph/korteweg/omp on 2 threads
+
+
+def new(log=None, omp=False):
+    args = ["-log", log or "none", "-screen", "none", "-nocite"]
+    return lammps.lammps(cmdargs=args + (OMP if omp else []))
 
 
 # -- pair_coeff I J none -------------------------------------------------------------------
@@ -40,10 +44,10 @@ TWO_LATTICES = """
 """
 
 
-def two_lattices(pair_lines, keep=None, newton="on"):
+def two_lattices(pair_lines, keep=None, newton="on", omp=False):
     """Energy and per-ID forces of two interpenetrating lattices of types 1 and 2 (36
     atoms each, randomly displaced), optionally with the other type deleted."""
-    L = new()
+    L = new(omp=omp)
     try:
         L.command(f"newton {newton}")
         L.commands_string(TWO_LATTICES)
@@ -61,25 +65,25 @@ def two_lattices(pair_lines, keep=None, newton="on"):
         L.close()
 
 
-@pytest.mark.parametrize("newton", ["on", "off"])
-def test_pair_coeff_none_separates_the_types(newton):
+@pytest.mark.parametrize("newton,omp", [("on", False), ("off", False), ("on", True)])
+def test_pair_coeff_none_separates_the_types(newton, omp):
     """Under pair hybrid with `pair_coeff 1 2 none` the 1-2 pairs are out of the density
     and force sums: energy and forces equal those of the two types simulated alone (to
     1e-10 relative: the same pairs summed, only in another order); without the `none`
     line the types mix (LAMMPS's mixing rule) and the energy is that of `pair_coeff * *`."""
     hyb = f"pair_style hybrid {STYLE}\npair_coeff 1 1 sph/korteweg\npair_coeff 2 2 sph/korteweg\n"
-    e_none, f_none = two_lattices(hyb + "pair_coeff 1 2 none", newton=newton)
+    e_none, f_none = two_lattices(hyb + "pair_coeff 1 2 none", newton=newton, omp=omp)
     alone = f"pair_style {STYLE}\npair_coeff * *"
-    e1, f1 = two_lattices(alone, keep=1, newton=newton)
-    e2, f2 = two_lattices(alone, keep=2, newton=newton)
+    e1, f1 = two_lattices(alone, keep=1, newton=newton, omp=omp)
+    e2, f2 = two_lattices(alone, keep=2, newton=newton, omp=omp)
     assert abs(e_none - (e1 + e2)) <= 1e-10 * abs(e1 + e2), (e_none, e1, e2)
     ref = {**f1, **f2}
     assert sorted(ref) == sorted(f_none)
     scale = max(np.abs(v).max() for v in ref.values())
     for i, v in f_none.items():
         assert np.abs(v - ref[i]).max() <= 1e-10 * scale, (i, v, ref[i])
-    e_mix, _ = two_lattices(hyb, newton=newton)
-    e_all, _ = two_lattices(alone, newton=newton)
+    e_mix, _ = two_lattices(hyb, newton=newton, omp=omp)
+    e_all, _ = two_lattices(alone, newton=newton, omp=omp)
     assert abs(e_mix - e_all) <= 1e-10 * abs(e_all)
     assert abs(e_mix - e_none) > 0.1 * abs(e_none)  # the 1-2 pairs matter here
 
@@ -308,13 +312,14 @@ def test_cutoff_below_two_sigma_warns(tmp_path):
     assert "cutoff 1 is below 2 sigma = 1.2" in text, text[-2000:]
 
 
-def test_reset_timestep_draws_fresh_noise(tmp_path):
+@pytest.mark.parametrize("omp", [False, True])
+def test_reset_timestep_draws_fresh_noise(tmp_path, omp):
     """The noise numbers are keyed by (seed, step, IDs); after `reset_timestep` back to a
     step already run, the style continues with a new epoch of numbers (and warns once)
     instead of repeating the old ones: the same state at step 0 gets a different noise
     force than at the first step 0; a second `run 0` at the same step keeps its numbers."""
     log = tmp_path / "log.lammps"
-    L = new(str(log))
+    L = new(str(log), omp=omp)
     try:
         L.commands_string(f"""
             units lj
