@@ -18,7 +18,9 @@ The studies and their commands:
 * refine: ``python -m pyworkflow refine SCENE.toml -o analysis/out/refine/NAME.json``;
 * stability map: ``analysis/study_stability.py`` (analysis/out/stability/CASE.json);
 * the ratio-10 drift: ``analysis/study_ratio10_drift.py`` (analysis/out/ratio10_drift.json);
-* dynamics errors: ``analysis/study_dynamics_error.py`` (analysis/out/dynamics_error.json).
+* dynamics errors: ``analysis/study_dynamics_error.py`` (analysis/out/dynamics_error.json);
+* the droplet's depth against the discrete tension: ``analysis/study_droplet_depth.py``
+  (analysis/out/droplet_depth/NAME.json).
 
 Imports only numpy and matplotlib (and pyworkflow.refine for the extrapolation).
 """
@@ -105,7 +107,7 @@ def summary_section(md):
                     continue
                 cands.append((abs(r["error"]), r["error"], r["wall_time"], r["particles"], f"{what} h {r['spacing']:.3g}"))
         rf = load(OUT / "refine" / f"{name}.json")
-        if rf and rf.get("error_extrapolated") is not None:
+        if rf and rf.get("error_extrapolated") is not None and not any("[shear]" in w for w in rf.get("warnings", [])):
             cands.append((abs(rf["error_extrapolated"]), rf["error_extrapolated"], rf["wall_time"],
                           rf["levels"][-1]["particles"], "refine " + ", ".join(f"{x['spacing']:.3g}" for x in rf["levels"])))
         best = min(cands) if cands else None
@@ -129,7 +131,9 @@ def summary_section(md):
                      (f"{pct(best[1], 3)}: {best[4]}, N {best[3]}, {best[2]:.0f} s" if best else "—"),
                      ", ".join(orders) or "—",
                      (f"{fr['limit']:.5f} ({pct(fr['offset'], 2)})" if fr else "—"),
-                     (f"{pct(rf['error_extrapolated'])} in {rf['wall_time']:.0f} s" if rf and rf.get("error_extrapolated") is not None else "—")])
+                     (f"{pct(rf['error_extrapolated'])} in {rf['wall_time']:.0f} s"
+                      + (" (forced; the continuum is unforced)" if any("[shear]" in w for w in rf.get("warnings", [])) else "")
+                      if rf and rf.get("error_extrapolated") is not None else "—")])
     md.append(table(["scene", "continuum", "path at spacing 0.5 (error, wall)", "best error reached (how, N, wall)",
                      "observed order", "floor of rc = 3σ", "refine (error, wall)"], rows) if rows else "(not run)")
     md.append("")
@@ -354,6 +358,107 @@ def refine_section(md):
     md.append(table(["scene", "spacings", "barriers", "errors", "extrapolated", "order", "continuum",
                      "error", "wall s"], rows) if rows else "(not run)")
     md.append("")
+    md.append("Droplet depth H_B − H_A and reverse barrier H_TS − H_B (the droplet's evaporation) of the "
+              "same runs, each extrapolated on its own (its own observed order with three levels or more, "
+              "from the three finest), against the continuum F_droplet − F_uniform and F_saddle − "
+              "F_droplet; per level the value and (error against the continuum):\n")
+    rows = []
+    for p in sorted((OUT / "refine").glob("*.json")):
+        d = load(p)
+        if not d or "droplet_depth" not in d:
+            continue
+        lv = d["levels"]
+        for q, label, key in (("droplet_depth", "depth", "error_droplet_depth"),
+                              ("reverse_barrier", "reverse barrier", "error_reverse_barrier")):
+            r = d[q]
+            rows.append([d["scene"], label,
+                         ", ".join(f"{x[q]:.5g} ({pct(x.get(key))})" for x in lv),
+                         fmt(r["extrapolated"], "{:.5f}") + " ± " + fmt(r["error_estimate"], "{:.2g}"),
+                         fmt(r["order"], "{:.2f}") + (" (observed)" if r.get("order_observed") else " (assumed)"),
+                         fmt(r.get("continuum"), "{:.5f}"), pct(r.get("error_extrapolated"), 3)])
+    md.append(table(["scene", "quantity", "per level: value (error)", "extrapolated", "order", "continuum",
+                     "error"], rows) if rows else "(no stored refine JSON reports the depth yet)")
+    warn = [(d["scene"], w) for d in (load(p) for p in sorted((OUT / "refine").glob("*.json"))) if d
+            for w in d.get("warnings", [])]
+    if warn:
+        md.append("\nWarnings of these runs: " + "; ".join(f"{n}: {w}" for n, w in warn) + ".")
+    md.append("")
+
+
+def depth_section(md):
+    """The droplet's depth against the discrete surface tension (analysis/study_droplet_depth.py)."""
+    md.append("## 8. The droplet's depth and the discrete surface tension\n")
+    md.append("`.venv/bin/python analysis/study_droplet_depth.py` (analysis/out/droplet_depth/NAME.json; "
+              "minimizations of F_h + penalty at fixed positions, no string).  Per level (spacing h, "
+              "σ/h, rc/σ, quadrature and the penalty rule as in `refine`): the discrete tension γ_h of a "
+              "flat periodic slab (normal along a lattice axis, 0°, and along the diagonal, 45°; "
+              "γ_h = F_slab / interface length, exact for the double well, whose coexisting bulk phases "
+              "have f = μ = p = 0 in the discrete model too), the lattice sum c = h^d Σ W (bulk term "
+              "(c − 1)∫p(ρ)), and the depth H_B − H_A of the endpoints as the path computes them.  "
+              "Prediction of the depth error: P_B Δγ (P_B = 2πR_B, R_B the equimolar radius of the "
+              "continuum droplet) + (c − 1)[∫p(ρ_B) − V p(ρ̄)], and with K, the R-independent part "
+              "measured by the droplet-size series below; the barrier's the same with the continuum "
+              "nucleus (barrier errors from analysis/out/refine/NAME.json).  \"ran away\": the "
+              "minimization of the slab went to the mass floor (no minimum of the flat interface at "
+              "that penalty); Δγ averages the slabs that converged.\n")
+    found = False
+    for p in sorted((OUT / "droplet_depth").glob("*.json")):
+        d = load(p)
+        if not d:
+            continue
+        found = True
+        c = d["continuum"]
+        md.append(f"### {d['scene']}\n")
+        md.append(f"Continuum: γ = {c['gamma']:.5g}, depth {c['droplet_depth']:.5f}, barrier {c['barrier']:.5f}, "
+                  f"reverse barrier {c['reverse_barrier']:.5f}; droplet R_B = {c['R_B']:.4f} (γP_B = "
+                  f"{c['gamma'] * c['P_B']:.4g}), nucleus R* = {c['R_saddle']:.4f} (γP* = "
+                  f"{c['gamma'] * c['P_saddle']:.4g}).  Wall time {d.get('wall_time', float('nan')):.0f} s "
+                  f"(load {d.get('load', float('nan')):.1f}).\n")
+
+        def slab(s):
+            if s is None:
+                return "—"
+            tag = " ran away" if s["ran_away"] else ("" if s["converged"] else " n.c.")
+            return f"{pct((s['gamma_h'] - c['gamma']) / c['gamma'])}{tag}"
+
+        rows = []
+        for r in d["levels"]:
+            rows.append([fmt(r["spacing"], "{:.4g}"), r["particles"], fmt(r["eps"], "{:.4g}"),
+                         fmt(r["c_minus_1"], "{:+.2e}"), slab(r.get("slab_0")), slab(r.get("slab_45")),
+                         f"{r['depth']:.5f} ({pct(r['rel_error_depth'])})", fmt(r["error_depth"], "{:+.4f}"),
+                         fmt(r.get("tension_pred_depth"), "{:+.4f}"), fmt(r["bulk_pred_depth"], "{:+.4f}"),
+                         fmt(r.get("K"), "{:+.4f}"), fmt(r.get("pred_depth"), "{:+.4f}") + (
+                             f" / {r['pred_depth_K']:+.4f}" if r.get("pred_depth_K") is not None else ""),
+                         fmt(r.get("error_barrier"), "{:+.4f}"), fmt(r.get("pred_barrier"), "{:+.4f}") + (
+                             f" / {r['pred_barrier_K']:+.4f}" if r.get("pred_barrier_K") is not None else "")])
+        md.append(table(["h", "N", "ε", "c − 1", "Δγ/γ 0°", "Δγ/γ 45°", "depth (error)", "Δdepth",
+                         "P_B Δγ", "bulk", "K", "predicted (without / with K)", "Δbarrier",
+                         "predicted (without / with K)"], rows))
+        dr = d.get("depth_richardson")
+        if dr:
+            md.append(f"\nDepth over h = {', '.join(fmt(r['spacing'], '{:.4g}') for r in d['levels'])} (endpoints "
+                      f"only, no string): Richardson (`refine.richardson`) {dr['extrapolated']:.5f} ± "
+                      f"{dr['error_estimate']:.2g}, order {dr['order']:.3g} "
+                      f"({'observed' if dr.get('order_observed') else 'assumed'}), error "
+                      f"{pct(dr['error_extrapolated'], 3)}; local orders of the error against the continuum "
+                      + ", ".join(f"{x:.2f}" for x in dr.get("local_orders", [])) + ".")
+        if d.get("series"):
+            md.append("\nDroplet-size series (same box and level, mean density varied; particle minus "
+                      "continuum droplet energy less the bulk term, fitted as Δγ_eff P_B + K over the "
+                      "droplets at the level's own penalty; * = the driver raised the penalty, not fitted):\n")
+            rows = []
+            for sr in d["series"]:
+                same = lambda q, e=sr.get("eps"): e is None or abs(q["eps"] - e) <= 1e-12 * e  # noqa: E731
+                rows.append([fmt(sr["spacing"], "{:.4g}"),
+                             ", ".join(f"{q['R_B']:.2f}" + ("" if same(q) else "*") for q in sr["points"]),
+                             ", ".join(f"{q['dF_B'] - q['bulk_B']:+.4f}" for q in sr["points"]),
+                             f"{fmt(sr['dgamma_eff'], '{:+.5f}')} ({pct(sr.get('dgamma_eff_rel'))})",
+                             fmt(sr.get("dgamma_slab"), "{:+.5f}"), fmt(sr["K"], "{:+.4f}"),
+                             fmt(sr["fit_max_residual"], "{:.1e}")])
+            md.append(table(["h", "R_B", "ΔF_B − bulk", "Δγ_eff (fit)", "Δγ (slabs)", "K", "fit max residual"], rows))
+        md.append("")
+    if not found:
+        md.append("(not run)\n")
 
 
 def stability_section(md):
@@ -615,7 +720,9 @@ def main():
           "+0.6 % on the shipped scenes).  Version 0.4 takes the pseudo-time step from the "
           "flow's stability limit (path.dt = \"auto\", README \"Automatic step\"): section 4's "
           "cases base, w4, w8, eta30, eta100, ratio10, ratio100, s0.9 and rc2 were re-run with it "
-          "(the others are 0.3's, at its default step 0.05).\n"]
+          "(the others are 0.3's, at its default step 0.05).  Version 0.6: section 3 re-run (every "
+          "shipped scene but droplet-2d, with the droplet's depth and reverse barrier) and section 8 "
+          "(the depth against the discrete surface tension) new.\n"]
     summary_section(md)
     continuum_section(md)
     error_runtime_section(md, plt)
@@ -624,6 +731,7 @@ def main():
     drift_section(md, plt)
     three_d_section(md, plt)
     dynamics_section(md, plt)
+    depth_section(md)
     Path(a.out).write_text("\n".join(md) + "\n")
     print(a.out)
 

@@ -76,6 +76,13 @@ def wave_viscosity(x, m, rho, lx, ly, h, rho0, eta):
     return gamma * float(np.mean(rho_i)) / k**2
 
 
+def block_mean(path, block, per_block):
+    """Mean of the block-th run of per_block values of a fix ave/time file."""
+    rows = [ln.split() for ln in Path(path).read_text().splitlines() if ln and not ln.startswith("#")]
+    vals = np.array([float(r[1]) for r in rows])
+    return float(vals[block * per_block:(block + 1) * per_block].mean())
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=40000)
@@ -108,11 +115,13 @@ def main(argv=None):
     L.command(f"run {burn} post no")
     chunk = (a.steps - burn) // a.samples
     pxy, waves, temps = [], [], []
+    import tempfile
+
+    series = Path(tempfile.mkdtemp()) / "pxy.dat"
+    L.command(f"fix acc all ave/time 10 1 10 v_pxy file {series}")
     for s in range(a.samples):
-        L.command(f"fix acc all ave/time 10 {chunk // 10} {chunk} v_pxy")
         L.command(f"run {chunk} post no")
-        pxy.append(float(L.extract_fix("acc", 0, 0)))
-        L.command("unfix acc")
+        pxy.append(block_mean(series, s, chunk // 10))
         temps.append(float(L.extract_compute("tp", 0, 0)))
         xs = np.ctypeslib.as_array(L.gather_atoms("x", 1, 3)).reshape(n, 3)[:, :2].copy()
         # positions in the sheared cell, mapped back to the orthogonal box of the wave

@@ -13,8 +13,9 @@
   continuum reference of the scene's physics (:mod:`pyworkflow.continuum`): barrier,
   F_uniform, F_droplet, F_saddle, grid, wall time;
 * ``refine SCENE.toml [-o OUT.json] [--factors R ...] [--order P] [--relax-tol T]``: the path at two or
-  three resolutions and the Richardson-extrapolated barrier with an error estimate,
-  against the continuum value (:mod:`pyworkflow.refine`).
+  three resolutions and the Richardson-extrapolated barrier, droplet depth H_B - H_A and
+  reverse barrier H_TS - H_B with error estimates, against the continuum values
+  (:mod:`pyworkflow.refine`).
 
 Exit codes: 0 done; 1 bad input (one line ``error: ...`` naming the key, file or
 option; also an unusable command line); 2 not converged, or interrupted by SIGINT /
@@ -281,7 +282,8 @@ def _refine(a):
 
     def show(lv):
         print(f"  spacing {lv.spacing:.6g} (x{lv.factor:g}, sigma {lv.sigma:.6g}, {lv.particles} "
-              f"particles): barrier {lv.barrier:.6g}, {lv.iterations} iterations, converged "
+              f"particles): barrier {lv.barrier:.6g}, droplet depth {lv.droplet_depth:.6g}, reverse "
+              f"barrier {lv.reverse_barrier:.6g}, {lv.iterations} iterations, converged "
               f"{lv.converged}, {lv.wall_time:.1f} s", flush=True)
 
     if a.relax_tol is not None and not 0 < a.relax_tol < 1:
@@ -290,15 +292,22 @@ def _refine(a):
         raise UserError(f"--relax-tol must lie between 0 and 1, got {a.relax_tol}")
     res = RF.refine(sc, factors=factors, order=a.order, continuum=not a.no_continuum,
                     quiet=a.quiet, max_iter=a.max_iter, progress=show,
-                    relax_tol=RF.FAST_RELAX_TOL if a.relax_tol is None else a.relax_tol)
-    po = res["order_observed"]
-    print(f"{sc.name}: extrapolated barrier {res['extrapolated']:.6g} +- {res['error_estimate']:.2g} "
-          f"(Richardson, order {res['order']:.3g}, {'observed' if po is not None and a.order is None else 'assumed'}; "
-          f"energy, lj units), {res['wall_time']:.1f} s")
+                    relax_tol="auto" if a.relax_tol is None else a.relax_tol)
+    manual = a.order is not None
+    for q, label in (("barrier", "barrier"), ("droplet_depth", "droplet depth"),
+                     ("reverse_barrier", "reverse barrier")):
+        r = res[q]
+        how = "observed" if r["order_observed"] is not None and not manual else "assumed"
+        print(f"{sc.name}: extrapolated {label} {r['extrapolated']:.6g} +- {r['error_estimate']:.2g} "
+              f"(Richardson, order {r['order']:.3g}, {how}; energy, lj units)"
+              + (f", {res['wall_time']:.1f} s" if q == "barrier" else ""))
     if "continuum" in res:
-        c = res["continuum"]
-        print(f"continuum barrier {c['barrier']:.6g}: error of the finest level "
-              f"{res['levels'][-1]['error']:+.3%}, of the extrapolation {res['error_extrapolated']:+.3%}")
+        for q, label in (("barrier", "barrier"), ("droplet_depth", "droplet depth"),
+                         ("reverse_barrier", "reverse barrier")):
+            r = res[q]
+            fin = res["levels"][-1]["error" if q == "barrier" else f"error_{q}"]
+            print(f"continuum {label} {r['continuum']:.6g}: error of the finest level "
+                  f"{fin:+.3%}, of the extrapolation {r['error_extrapolated']:+.3%}")
     for w in res["warnings"]:
         _warn(w)
     if a.output:
@@ -355,7 +364,8 @@ def _parser():
                    help="assumed order (default: observed with three levels, else 2)")
     f.add_argument("--max-iter", type=int, default=None, help="override path.max_iter")
     f.add_argument("--relax-tol", type=float, default=None,
-                   help="path.relax_tol of the levels when larger than the scene's (default 1e-3)")
+                   help="path.relax_tol of every level when larger than the scene's (default: 1e-3 where "
+                        "the endpoints are minimized, the scene's where the flow relaxes them)")
     f.add_argument("--no-continuum", action="store_true", help="skip the continuum reference")
     f.add_argument("--quiet", action="store_true", help="no progress (warnings are still shown)")
     f.set_defaults(func=_refine)

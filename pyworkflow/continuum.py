@@ -42,11 +42,13 @@ of H (L2 metric, energy/mass^2 * length^d), refined by Lanczos from the congruen
 eigenvectors.
 
 The barrier comparable with the particle path's is F_saddle - F_uniform for the same
-box, fluid and mean density.  :func:`reference` does everything for a scene and returns
-a JSON-ready dict; ``python -m pyworkflow continuum SCENE.toml -o OUT.json`` writes it.
-Closed-form checks: :func:`slab` (flat interface, F = 2 gamma |cross-section|),
-:func:`cnt_barrier` (sharp-interface classical nucleation theory in the closed box, the
-large-radius limit).
+box, fluid and mean density; the droplet's depth F_droplet - F_uniform (``droplet_depth``)
+and the reverse barrier F_saddle - F_droplet (``reverse_barrier``, the droplet's
+evaporation) are the limits of the path's H_B - H_A and H_TS - H_B.  :func:`reference`
+does everything for a scene and returns a JSON-ready dict; ``python -m pyworkflow
+continuum SCENE.toml -o OUT.json`` writes it.  Closed-form checks: :func:`slab` (flat
+interface, F = 2 gamma |cross-section|), :func:`cnt_barrier` (sharp-interface classical
+nucleation theory in the closed box, the large-radius limit).
 
 Units: lj (reduced), as the scenes.
 """
@@ -614,6 +616,7 @@ class Reference:
             grid=dict(shape=list(g.shape), spacing=[float(h) for h in g.h], box=list(g.box)),
             F_uniform=self.F_uniform, F_droplet=self.F_droplet, F_saddle=self.F_saddle,
             barrier=self.barrier, droplet_depth=self.F_droplet - self.F_uniform,
+            reverse_barrier=self.F_saddle - self.F_droplet,
             saddle_index=self.index_saddle["count"], droplet_index=self.index_droplet["count"],
             saddle_eigenvalues=self.index_saddle["eigenvalues"],
             droplet_eigenvalues=self.index_droplet["eigenvalues"],

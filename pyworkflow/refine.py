@@ -1,30 +1,45 @@
-"""Richardson extrapolation of the barrier over particle resolutions.
+"""Richardson extrapolation of the barrier, the droplet's depth and the reverse barrier
+over particle resolutions.
 
-``python -m pyworkflow refine SCENE.toml`` runs the path of the scene at two or three
+``python -m pyworkflow refine SCENE.toml`` runs the path of the scene at two to four
 spacings h_i = h_0 / r_i (the refinement factors r_i, default 1 and the smallest of
 1.25, 4/3, 1.5, 5/3, 2 that fits the box), with the
 kernel width, the cutoff and the quadrature fixed relative to the spacing (sigma/h,
 rc/h, points per spacing as in the scene), so that the discrete problem tends to the
 continuum one as h -> 0.  Numeric pseudo-time steps (``path.dt``, ``path.relax_dt``)
-are scaled with (h/h_0)^2, the viscous stability limit of the explicit iteration, and
-``path.relax_tol`` is loosened to 1e-3 (endpoint B's relaxation does not enter the
-barrier; ``--relax-tol`` changes it).
+are scaled with (h/h_0)^2, the viscous stability limit of the explicit iteration.
+``path.relax_tol`` is loosened to 1e-3 where the endpoints are minima of F_h
+(``relax_kind_of`` = "minimize", every unforced scene with the chemical force) and
+kept where they are relaxed by the flow; see :func:`refine` for the measured
+sensitivity of the depth to it (``--relax-tol`` sets it for every level).
 
-With barriers B_i it reports
+Three numbers per level, H = F_h (+ forcing energy + kinetic energy) of the path file:
+
+* ``barrier`` = H_TS - H_A (nucleation);
+* ``droplet_depth`` = H_B - H_A (the droplet's free energy below the uniform vapor,
+  negative when the droplet is the stable state);
+* ``reverse_barrier`` = H_TS - H_B (the droplet's evaporation) = barrier - depth.
+
+For each of them, with values B_i:
 
 * the observed order p = ln((B_1 - B_2)/(B_2 - B_3)) / ln(r) (three levels in a
   constant ratio r; unequal ratios are solved for p numerically), otherwise the
   assumed order (``order``, default 2: the kernel's smoothing of the free energy is
   O(sigma^2) = O(h^2), measured 2.0-2.4 on the shipped 2D scenes);
-* the extrapolated barrier B_inf = B_n + (B_n - B_{n-1}) / ((h_{n-1}/h_n)^p - 1) from
+* the extrapolated value B_inf = B_n + (B_n - B_{n-1}) / ((h_{n-1}/h_n)^p - 1) from
   the two finest levels;
 * an error estimate: with three levels, the largest of |B_inf - B_inf'| (B_inf' from
   the coarser pair with the same p) and |B_inf(p) - B_inf(p_assumed)|; with two levels
   the spread of B_inf over p in [p - 0.5, p + 0.5] (the order is not measured, so its
   uncertainty is the error bar);
-* the continuum barrier of the same box, fluid and mean density
-  (:mod:`pyworkflow.continuum`), for comparison, and the error of each level and of
+* the continuum value of the same box, fluid and mean density
+  (:mod:`pyworkflow.continuum`: F_saddle - F_uniform, F_droplet - F_uniform,
+  F_saddle - F_droplet), for comparison, and the relative error of each level and of
   B_inf against it.
+
+Each quantity is extrapolated on its own (its own observed order, from the three finest
+levels when there are three or more); an observed order outside [1, 4] is reported in
+``warnings`` (the levels are then probably not in the asymptotic range).
 
 Units: lj (energy).
 """
@@ -45,6 +60,7 @@ from . import scene as S
 from .errors import UserError
 
 DEFAULT_ORDER = 2.0
+QUANTITIES = ("barrier", "droplet_depth", "reverse_barrier")  # extrapolated, in this order
 
 
 # -- scenes at other resolutions ---------------------------------------------------------
@@ -177,7 +193,12 @@ class Level:
     spacing: float
     sigma: float
     particles: int
-    barrier: float
+    barrier: float  # H_TS - H_A
+    droplet_depth: float  # H_B - H_A
+    reverse_barrier: float  # H_TS - H_B
+    H_A: float
+    H_B: float
+    H_saddle: float
     converged: bool
     iterations: int
     residual: float
@@ -187,13 +208,28 @@ class Level:
         return dataclasses.asdict(self)
 
 
-def run_level(scene, factor, workdir, quiet=True, max_iter=None, relax_tol=None) -> Level:
+def level_relax_tol(sc, relax_tol="auto"):
+    """path.relax_tol of a level: ``relax_tol`` = "auto" gives FAST_RELAX_TOL where the
+    endpoints are minimized (:func:`pyworkflow.stepper.relax_kind_of` = "minimize") and
+    the scene's own value where the flow relaxes them; None the scene's; a number that
+    number (each only when larger than the scene's)."""
+    from .stepper import relax_kind_of
+
+    if relax_tol == "auto":
+        relax_tol = FAST_RELAX_TOL if relax_kind_of(sc) == "minimize" else None
+    if relax_tol is None:
+        return sc.path.relax_tol
+    return max(float(relax_tol), sc.path.relax_tol)
+
+
+def run_level(scene, factor, workdir, quiet=True, max_iter=None, relax_tol="auto") -> Level:
     """Path of the scene refined by ``factor`` (a fresh path file in ``workdir``);
-    ``relax_tol`` replaces path.relax_tol when it is larger."""
+    path.relax_tol as :func:`level_relax_tol` gives it."""
     from .driver import run_path
 
     sc = level_scene(scene, factor)
-    if relax_tol is not None and relax_tol > sc.path.relax_tol:
+    relax_tol = level_relax_tol(sc, relax_tol)
+    if relax_tol > sc.path.relax_tol:
         sc.path.relax_tol = float(relax_tol)
         sc = S.parse(f"# {scene.name} refined by {factor:g}, relax_tol {relax_tol:g} (pyworkflow refine)\n"
                      + to_toml(sc))
@@ -203,8 +239,19 @@ def run_level(scene, factor, workdir, quiet=True, max_iter=None, relax_tol=None)
     t = time.perf_counter()
     st = run_path(sc, out, quiet=quiet, max_iter=max_iter)
     wall = time.perf_counter() - t
+    return level_of(st, factor, sc, wall)
+
+
+def level_of(st, factor, sc, wall=float("nan")) -> Level:
+    """The :class:`Level` of a final path state ``st`` (:class:`pyworkflow.pathfile.PathState`)
+    of the level scene ``sc``: H = images/energy; A the first image, B the last, the
+    transition state the saddle image of the state (the barrier is the driver's)."""
+    H = np.asarray(st.energy, float)
+    ks = int(st.saddle_index) if int(st.saddle_index) > 0 else int(np.argmax(H[1:-1])) + 1
+    HA, HB, HS = float(H[0]), float(H[-1]), float(H[ks])
     return Level(float(factor), sc.particles.spacing, sc.particles.sigma, int(st.mass.shape[1]),
-                 float(st.barrier), bool(st.converged), int(st.iteration), float(st.residual), wall)
+                 float(st.barrier), HB - HA, HS - HB, HA, HB, HS,
+                 bool(st.converged), int(st.iteration), float(st.residual), wall)
 
 
 def default_factors(scene) -> tuple:
@@ -220,18 +267,42 @@ FAST_RELAX_TOL = 1e-3
 
 
 def refine(scene, factors=None, order=None, continuum=True, quiet=True, workdir=None,
-           max_iter=None, progress=None, relax_tol=FAST_RELAX_TOL) -> dict:
-    """Barriers at the refinement ``factors`` (default :func:`default_factors`; sorted,
-    coarsest first), their
-    Richardson extrapolation and, with ``continuum``, the continuum barrier.  Returns a
-    JSON-ready dict; levels that do not converge are kept and flagged (the
+           max_iter=None, progress=None, relax_tol="auto") -> dict:
+    """Barrier, droplet depth and reverse barrier at the refinement ``factors`` (default
+    :func:`default_factors`; sorted, coarsest first), their Richardson extrapolation
+    (each on its own, :func:`richardson`) and, with ``continuum``, the continuum values.
+    Returns a JSON-ready dict; levels that do not converge are kept and flagged (the
     extrapolation then says so in ``warnings``).
 
-    ``relax_tol`` (default 1e-3, None: the scene's) loosens path.relax_tol for the
-    levels: the barrier H_TS - H_A does not depend on how far endpoint B is relaxed
-    (measured on the small scene at spacing 0.5: 2.01314 at 1e-3 against 2.01350 at the
-    scene's 1e-6, -1.8e-4 relative, 202 string iterations instead of 472 and 5,600 fewer
-    relaxation steps)."""
+    JSON: ``levels`` (per level: ``barrier``, ``droplet_depth``, ``reverse_barrier``,
+    ``H_A``, ``H_B``, ``H_saddle``, the run's numbers and, with the continuum, the
+    relative errors ``error`` (barrier), ``error_droplet_depth``,
+    ``error_reverse_barrier``); one dict per quantity, ``barrier``, ``droplet_depth``,
+    ``reverse_barrier``, with ``extrapolated``, ``order``, ``order_observed``,
+    ``error_estimate``, ``correction`` and, with the continuum, ``continuum`` and
+    ``error_extrapolated``; the barrier's also flat at the top level (``extrapolated``,
+    ``order``, ..., ``error_extrapolated``, as before); ``continuum`` (``barrier``,
+    ``droplet_depth``, ``reverse_barrier``, ``F_uniform``, ``F_droplet``,
+    ``F_saddle``, the grid, the wall time); ``relax_tol`` (per level, the value used).
+
+    ``relax_tol``: "auto" (default) loosens path.relax_tol to 1e-3 for levels whose
+    endpoints are minimized and keeps the scene's where the flow relaxes them
+    (:func:`level_relax_tol`); None keeps the scene's for every level; a number sets it
+    for every level (when larger than the scene's).  Measured (droplet-2d-small at
+    spacing 0.5 and 0.25, droplet-2d-ratio10 at 0.5 and 1/3): with the minimization
+    (the default for unforced scenes) H_A and H_B, hence the depth, are the same bit
+    for bit at relax_tol 1e-2 ... 1e-7: L-BFGS runs to its own stopping test and ends
+    at relative residual 5e-8 ... 3e-7, the tolerance only decides whether that counts
+    as converged; a tolerance below that (1e-8) makes the driver take the minimization
+    for a run-away one and raise the penalty (eps 0.158 -> 1.26 on the small scene:
+    depth -3.523 instead of -3.6535, a different model), which the loosening rules
+    out.  With the flow relaxation (``path.relax_stepper = "explicit"``, the small scene
+    at 0.5) the depth's error against the minimum is 0.0188 (0.51 %) at 1e-2, 0.0058
+    (0.16 %) at 1e-3, 0.0037 (0.10 %) at 1e-4 and 0.0016 (0.04 %) at 1.9e-5, the flow's
+    floor in 20,000 steps, against a discretization error of the depth of 0.025
+    (0.69 %) at that spacing: 1e-3 is not negligible there, so flow-relaxed levels keep
+    the scene's tolerance (default 1e-6).  The barrier H_TS - H_A does not depend on
+    B's relaxation."""
     factors = sorted(float(f) for f in (default_factors(scene) if factors is None else factors))
     if len(factors) < 2 or len(set(factors)) != len(factors):
         raise UserError(f"refine needs two or three different refinement factors, got {factors}")
@@ -251,27 +322,58 @@ def refine(scene, factors=None, order=None, continuum=True, quiet=True, workdir=
     finally:
         if tmp is not None:
             tmp.cleanup()
+    return summarize(scene, levels, order=order, continuum=continuum, t0=t0,
+                     relax_tol=[level_relax_tol(level_scene(scene, f), relax_tol) for f in factors])
+
+
+def summarize(scene, levels, order=None, continuum=True, t0=None, relax_tol=None, reference=None) -> dict:
+    """The JSON-ready result of :func:`refine` from its :class:`Level` list (coarsest
+    first): the extrapolation of each of :data:`QUANTITIES`, the warnings and, with
+    ``continuum``, the continuum values (``reference``: a dict of
+    :func:`pyworkflow.continuum.reference`, computed when None) and the errors."""
     h = [lv.spacing for lv in levels]
-    B = [lv.barrier for lv in levels]
-    rich = richardson(h, B, order=order)
-    out = dict(scene=scene.name, levels=[lv.as_dict() for lv in levels], **rich,
-               wall_time=time.perf_counter() - t0, units="lj (energy)", warnings=[],
-               relax_tol=relax_tol)
+    rich = {q: richardson(h, [getattr(lv, q) for lv in levels], order=order) for q in QUANTITIES}
+    out = dict(scene=scene.name, levels=[lv.as_dict() for lv in levels], **rich["barrier"],
+               **{q: dict(rich[q]) for q in QUANTITIES},
+               wall_time=(time.perf_counter() - t0) if t0 is not None else float("nan"),
+               units="lj (energy)", warnings=[], relax_tol=relax_tol)
+    if isinstance(relax_tol, (list, tuple)) and len(relax_tol) == len(levels):
+        for d, t in zip(out["levels"], relax_tol):
+            d["relax_tol"] = t
     if not all(lv.converged for lv in levels):
         out["warnings"].append("a level did not converge: the extrapolation is not reliable")
-    if len(levels) >= 3 and rich["order_observed"] is None:
-        out["warnings"].append("the barrier differences change sign: the levels are not in the "
-                               f"asymptotic range, order {rich['order']:g} assumed")
+    if len(levels) >= 3:
+        for q in QUANTITIES:
+            what = "barrier" if q == "barrier" else q.replace("_", " ")
+            po = rich[q]["order_observed"]
+            if po is None:
+                out["warnings"].append(f"the {what} differences change sign: the levels are not in the "
+                                       f"asymptotic range, order {rich[q]['order']:g} assumed")
+            elif order is None and not 0.5 * DEFAULT_ORDER <= po <= 2 * DEFAULT_ORDER:
+                # measured: 0.26 for the 3D reverse barrier over 0.625, 0.5, 0.4 (barrier and
+                # depth converging from opposite sides), 5.4 for the small scene's depth (two
+                # second-order parts that nearly cancel)
+                out["warnings"].append(f"the {what}'s observed order {po:.3g} is far from "
+                                       f"{DEFAULT_ORDER:g}: the levels are probably not in the asymptotic "
+                                       f"range and its extrapolation is unreliable (see its error estimate)")
     if continuum:
         from . import continuum as C
 
         if scene.shear is not None:
             out["warnings"].append("a [shear] scene: the continuum reference is the unforced "
                                    "barrier, not comparable with H_TS - H_III")
-        ref = C.reference(scene, check_points_per_width=0)
-        Bc = ref["barrier"]
-        out["continuum"] = dict(barrier=Bc, grid=ref["grid"], wall_time=ref["wall_time_total"])
-        out["error_extrapolated"] = (rich["extrapolated"] - Bc) / Bc
-        for lv, d in zip(levels, out["levels"]):
-            d["error"] = (lv.barrier - Bc) / Bc
+        ref = C.reference(scene, check_points_per_width=0) if reference is None else reference
+        cont = dict(barrier=ref["F_saddle"] - ref["F_uniform"],
+                    droplet_depth=ref["F_droplet"] - ref["F_uniform"],
+                    reverse_barrier=ref["F_saddle"] - ref["F_droplet"])
+        out["continuum"] = dict(**cont, F_uniform=ref["F_uniform"], F_droplet=ref["F_droplet"],
+                                F_saddle=ref["F_saddle"], grid=ref["grid"],
+                                wall_time=ref.get("wall_time_total", ref.get("wall_time")))
+        for q in QUANTITIES:
+            c = cont[q]
+            out[q]["continuum"] = c
+            out[q]["error_extrapolated"] = (rich[q]["extrapolated"] - c) / c
+            for lv, d in zip(levels, out["levels"]):
+                d["error" if q == "barrier" else f"error_{q}"] = (getattr(lv, q) - c) / c
+        out["error_extrapolated"] = out["barrier"]["error_extrapolated"]
     return out
