@@ -6,7 +6,7 @@ DEPS    := "lammps[mpi]==2025.7.22.4.0" mpich mpi4py numpy scipy h5py matplotlib
            pytest hypothesis mpmath MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja
 STAMP   := $(VENV)/.deps-stamp
 SOURCES := $(wildcard lammps_plugin/*.cpp lammps_plugin/*.h lammps_plugin/CMakeLists.txt \
-           pyworkflow/*.py) pyproject.toml
+           pyworkflow/*.py pyworkflow/*/*.py) pyproject.toml
 SCENE   ?= inputs/scenes/droplet-2d-small.toml
 NAME    := $(basename $(notdir $(SCENE)))
 OUT     ?= out

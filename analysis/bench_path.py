@@ -38,9 +38,9 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from pyworkflow import driver  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
-from pyworkflow.string import PathString, linear_string  # noqa: E402
+from pyworkflow.path import driver# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
+from pyworkflow.path.pathstring import PathString, linear_string  # noqa: E402
 
 MAIN = ROOT / "inputs" / "scenes" / "droplet-2d-small.toml"
 
@@ -59,9 +59,9 @@ def scene_text(box=None, images=None, **path):
 def iteration_time(sc, iters=10, stepper=False):
     """(wall per iteration, LAMMPS per iteration) of the string iteration on a linear
     string between the unrelaxed endpoints of ``sc`` (s): the step G(x) alone, or with
-    ``stepper`` the whole iteration of a run (:func:`pyworkflow.driver.advance`, the
+    ``stepper`` the whole iteration of a run (:func:`pyworkflow.path.driver.advance`, the
     scene's stepper, timed once its history is full)."""
-    from pyworkflow import endpoints
+    from pyworkflow.path import endpoints
 
     su = driver.setup(sc)
     try:
@@ -96,7 +96,7 @@ def child_peak(text, iters):
     """Peak resident memory (bytes, VmHWM: reset by exec, unlike ru_maxrss) of a fresh
     process doing ``iters`` iterations."""
     code = ("import sys; sys.path.insert(0, %r); from analysis.bench_path import "
-            "iteration_time; from pyworkflow import scene as S; "
+            "iteration_time; from pyworkflow.config import scene as S; "
             "iteration_time(S.parse(sys.stdin.read()), %d); "
             "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
             ) % (str(ROOT), iters)
@@ -150,7 +150,7 @@ def table_ranks(repeat=3):
     print("Table 3. 1 against 2 MPI ranks, main-job scene, one string iteration")
     mpirun = Path(sys.executable).parent / "mpirun"
     code = ("import sys; sys.path.insert(0, %r); from analysis.bench_path import iteration_time, scene_text; "
-            "from pyworkflow import scene as S, parallel; sc = S.parse(scene_text()); "
+            "from pyworkflow.config import scene as S; from pyworkflow.runtime import parallel; sc = S.parse(scene_text()); "
             "w, l = iteration_time(sc, 20); ws, ls = iteration_time(sc, 20, stepper=True); "
             "c = parallel.world(); print('RES', c.size, w, l, ws, ls) if c.root else None") % str(ROOT)
     out = {}
@@ -200,7 +200,7 @@ def table_converged(paths):
                 su.close()
             _, l_sweep = iteration_time(sc, 3)
             if stepper == "auto":
-                from pyworkflow.stepper import kind_of
+                from pyworkflow.path.stepper import kind_of
 
                 stepper = f"{kind_of(sc)} (default)"
             rows.append(dict(scene=sc.name, stepper=stepper, iterations=st.iteration, barrier=st.barrier,

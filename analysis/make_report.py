@@ -20,7 +20,7 @@ The studies and their commands:
 * the ratio-10 drift: ``analysis/study_ratio10_drift.py`` (analysis/out/ratio10_drift.json);
 * dynamics errors: ``analysis/study_dynamics_error.py`` (analysis/out/dynamics_error.json).
 
-Imports only numpy and matplotlib (and pyworkflow.refine for the extrapolation).
+Imports only numpy and matplotlib (and pyworkflow.path.refine for the extrapolation).
 """
 
 from __future__ import annotations
@@ -137,7 +137,7 @@ def summary_section(md):
 
 def continuum_section(md):
     md.append("## 1. Continuum reference\n")
-    md.append("`python -m pyworkflow continuum SCENE.toml -o OUT.json` (`pyworkflow.continuum`): "
+    md.append("`python -m pyworkflow continuum SCENE.toml -o OUT.json` (`pyworkflow.continuum.solver`): "
               "F[ρ] = ∫ f(ρ) + κ/2 |∇ρ|² on the scene's periodic box, pseudo-spectral (FFT) grid, "
               "mass fixed; droplet minimum by the semi-implicit flow + Newton–Krylov, critical "
               "nucleus by a climbing string + Newton–Krylov, Hessian index by Lanczos with the "
@@ -189,7 +189,7 @@ def _cont(name):
 
 
 def error_runtime_section(md, plt):
-    from pyworkflow import refine as R
+    from pyworkflow.path import refine as R
 
     md.append("## 2. Error against run time\n")
     md.append("`analysis/study_error_runtime.py`: the string path (`python -m pyworkflow path`) "
@@ -266,7 +266,7 @@ def _discrete_table(name, Bc):
             t.append([fmt(r["spacing"], "{:.4g}"), r["particles"], fmt(r["barrier"], "{:.6f}"), pct(r["error"], 3),
                       o, r["evaluations"], fmt(r["wall_time"], "{:.1f}")])
             prev = r
-        from pyworkflow import refine as R
+        from pyworkflow.path import refine as R
 
         h = [r["spacing"] for r in rows]
         B = [r["barrier"] for r in rows]
@@ -429,7 +429,7 @@ def drift_section(md, plt):
     mf = [x for x in (load(OUT / "mass_filter.json"), load(OUT / "mass_filter_cut0.5.json")) if x]
     if mf:
         md.append("\n**The remedy: the grid-scale mass-rate filter** (`analysis/study_mass_filter.py`, "
-                  "`pyworkflow.filters`; the ratio-10 scene without its hand-tuned dt, relax_dt, "
+                  "`pyworkflow.fixedpos.filters`; the ratio-10 scene without its hand-tuned dt, relax_dt, "
                   "relax_patience, tol, max_iter).  Relaxation of B (explicit, relax_dt 0.05):\n")
         t = []
         for x in mf:
@@ -505,7 +505,7 @@ def three_d_section(md, plt):
         md.append(table(["spacing", "N", "barrier", "error", "iterations", "wall s"], t))
     if ds:
         md.append(_discrete_table(name, Bc))
-    from pyworkflow import refine as R
+    from pyworkflow.path import refine as R
 
     fl = load(OUT / "cutoff_floor.json")
     floor = [r for r in (fl or {}).get("rows", []) if r["scene"] == name and r["cutoff_ratio"] == 3.0]

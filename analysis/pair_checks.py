@@ -19,8 +19,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
-from pyworkflow.validation import random_config  # noqa: E402
-from pyworkflow.lmpsession import PairSettings, ParticleSystem  # noqa: E402
+from pyworkflow.testing.reference import random_config  # noqa: E402
+from pyworkflow.lammps.session import PairSettings, ParticleSystem  # noqa: E402
 
 H = 1e-5
 

@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-import pyworkflow.validation as tc  # noqa: E402
+import pyworkflow.testing.reference as tc  # noqa: E402
 
 
 def floor_q(q):

@@ -28,9 +28,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import continuum as C  # noqa: E402
-from pyworkflow import kernel  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
+from pyworkflow.continuum import solver as C# noqa: E402
+from pyworkflow.physics import kernel# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
 
 
 def eps(dim, sigma, rc):

@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """The transition state of the discrete free energy F_h, found directly: Newton-Krylov
-on mu_k = const at fixed mass (``pyworkflow.saddle.newton_krylov_saddle``), started from
+on mu_k = const at fixed mass (``pyworkflow.path.saddle.newton_krylov_saddle``), started from
 the continuum critical nucleus remapped onto the particles' Voronoi cells, over particle
 refinement (sigma/h, rc/sigma and the quadrature fixed).
 
@@ -33,10 +33,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import continuum as C  # noqa: E402
-from pyworkflow import driver, saddle  # noqa: E402
-from pyworkflow import refine as R  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
+from pyworkflow.continuum import solver as C# noqa: E402
+from pyworkflow.path import driver, saddle# noqa: E402
+from pyworkflow.path import refine as R# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
 
 OUT = ROOT / "analysis" / "out"
 

@@ -2,7 +2,7 @@
 """Error of the fluctuating dynamics against time step and run time (issue 9, part 2):
 the kinetic temperature <T> against kT (fluctuation-dissipation: exact in the dt -> 0
 limit) and the structure factor S(k) at small k against the discrete Gaussian theory
-S_RPA (``pyworkflow.validation.structure_factor_rpa``), for the noisy uniform vapor of
+S_RPA (``pyworkflow.testing.reference.structure_factor_rpa``), for the noisy uniform vapor of
 ``tests/test_validation_fluid.py`` (10 x 10 box, 400 particles, double well, rho 1.2,
 kT 0.01, eta 1).
 
@@ -33,7 +33,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import validation as V  # noqa: E402
+from pyworkflow.testing import reference as V# noqa: E402
 
 KT, RHO = 0.01, 1.2
 

@@ -6,13 +6,13 @@ For each scene (default: every file in inputs/scenes/) it runs the path
 
 * over particle resolution: refinement factors r (spacing h_0/r with sigma/h, rc/h and
   the quadrature points per spacing fixed; numeric path.dt and relax_dt scaled by 1/r^2,
-  :func:`pyworkflow.refine.level_scene`),
+  :func:`pyworkflow.path.refine.level_scene`),
 * over the number of images (at r = 1),
 * over the string tolerance path.tol (at r = 1),
 * over the endpoint tolerance path.relax_tol (at r = 1),
 
 and records barrier, convergence, iterations and wall time per run, with the machine's
-load average.  The continuum barrier (:func:`pyworkflow.continuum.reference`, cached in
+load average.  The continuum barrier (:func:`pyworkflow.continuum.solver.reference`, cached in
 analysis/out/continuum/NAME.json) is the reference; the error is (B - B_c)/B_c.  For the
 shear scene the reference is the unforced barrier and the particle runs use c = 0
 (``--shear-c0``, default), since H_TS - H_III of the driven system is not a free-energy
@@ -48,15 +48,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import refine as R  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
+from pyworkflow.path import refine as R# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
 
 OUT = ROOT / "analysis" / "out"
 
 
 def continuum_ref(scene, force=False) -> dict:
     """The continuum reference of a scene, cached in analysis/out/continuum/NAME.json."""
-    from pyworkflow import continuum as C
+    from pyworkflow.continuum import solver as C
 
     p = OUT / "continuum" / f"{scene.name}.json"
     if p.exists() and not force:
@@ -94,7 +94,7 @@ def variant(scene, factor=1.0, images=None, tol=None, relax_tol=None, **path_key
 
 
 def run_one(sc, max_iter=None) -> dict:
-    from pyworkflow import driver
+    from pyworkflow.path import driver
 
     with tempfile.TemporaryDirectory(prefix="study-er-") as tmp:
         load = os.getloadavg()[0]

@@ -35,9 +35,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-import pyworkflow.validation as tv  # noqa: E402
+import pyworkflow.testing.reference as tv  # noqa: E402
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice  # noqa: E402
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice  # noqa: E402
 
 
 def vdw_part(radii, t_relax):

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The grid-scale mass-rate filter (pyworkflow.filters) as the remedy for the drift of
+"""The grid-scale mass-rate filter (pyworkflow.fixedpos.filters) as the remedy for the drift of
 the density-ratio-10 droplet (issue 9, part 3): before and after.
 
 1. Relaxation of endpoint B (explicit downhill flow at the scene's relax_dt, as
@@ -34,9 +34,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "analysis"))
 
-from pyworkflow import driver, endpoints  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
-from pyworkflow.filters import GridScaleFilter, filtered_flow  # noqa: E402
+from pyworkflow.path import driver, endpoints# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
+from pyworkflow.fixedpos.filters import GridScaleFilter, filtered_flow  # noqa: E402
 
 OUT = ROOT / "analysis" / "out"
 SCENES = ROOT / "inputs" / "scenes"
@@ -98,7 +98,7 @@ def relaxation(scene, cut, steps, every):
 
 
 def path(scene, cut, max_iter=None):
-    from pyworkflow import continuum as C
+    from pyworkflow.continuum import solver as C
 
     su = setup(scene, cut)
     t = time.perf_counter()

@@ -32,7 +32,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice
 
 SIGMA, SPACING, KAPPA = 0.6, 0.5, 1.0
 FE = ("doublewell", 0.5, 1.0, 3.0)

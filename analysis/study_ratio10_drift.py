@@ -4,7 +4,7 @@ what a background pressure does to it.
 
 Measured on inputs/scenes/droplet-2d-ratio10.toml (and, for comparison, the small
 scene), with the fixed-position downhill flow of the path method (explicit Euler, as
-``pyworkflow.endpoints.relax``):
+``pyworkflow.path.endpoints.relax``):
 
 1. the relaxation of endpoint B from the tanh droplet: the residual |b| (the flow's
    norm), F_h, the grid-scale part of the masses (the Fourier modes of the lattice
@@ -12,7 +12,7 @@ scene), with the fixed-position downhill flow of the path method (explicit Euler
    state of smallest |b| is subtracted), where it sits (radius of its centroid from the
    droplet centre) and its exponential growth rate (a fit over the window where it grows);
 2. the lowest eigenpairs of the mass Hessian of F_h on the constant-mass set at the
-   best state (``pyworkflow.saddle.hessian_modes``): negative ones, their smoothness
+   best state (``pyworkflow.path.saddle.hessian_modes``): negative ones, their smoothness
    |B v|/|v| (~0.03 for the checkerboard, ~1 for a smooth mode) and their radius;
 3. the linear growth rate of the downhill flow itself at that state: the rightmost
    eigenvalues of its Jacobian (Arnoldi on finite-difference Jacobian-vector products of
@@ -47,12 +47,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import driver, endpoints  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
-from pyworkflow.engine import ImageForces  # noqa: E402
-from pyworkflow.flow import Flow  # noqa: E402
-from pyworkflow.kernel import Kernel  # noqa: E402
-from pyworkflow.refine import to_toml  # noqa: E402
+from pyworkflow.path import driver, endpoints# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
+from pyworkflow.lammps.engine import ImageForces  # noqa: E402
+from pyworkflow.fixedpos.flow import Flow  # noqa: E402
+from pyworkflow.physics.kernel import Kernel  # noqa: E402
+from pyworkflow.path.refine import to_toml  # noqa: E402
 
 OUT = ROOT / "analysis" / "out"
 
@@ -232,7 +232,7 @@ def hessian_lowest(su, m, k=3, h=1e-6, maxiter=600):
     ones are returned."""
     from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
-    from pyworkflow import saddle
+    from pyworkflow.path import saddle
 
     n = len(m)
 
@@ -276,7 +276,7 @@ def analyse(scene, p0, steps, every, hessian_k=4):
     t = np.asarray(rec["step"]) * dt
     rate, i0 = growth_fit(t, amp)
     # Hessian of F_h over masses at the best state
-    from pyworkflow import saddle
+    from pyworkflow.path import saddle
 
     try:
         w, smooth, V = hessian_lowest(su, m_best, k=hessian_k)

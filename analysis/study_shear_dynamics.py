@@ -3,12 +3,12 @@
 against the particle dynamics with moving particles (issue 11, item 7).
 
 1. The path endpoint IV of inputs/scenes/shear-2d.toml (or --scene): relaxed with the
-   forced downhill flow at fixed positions (pyworkflow.driver.relax_endpoints).
-2. The deterministic dynamics of the same scene (pyworkflow.dynamics: sph/korteweg with
+   forced downhill flow at fixed positions (pyworkflow.path.driver.relax_endpoints).
+2. The deterministic dynamics of the same scene (pyworkflow.dynamics.run: sph/korteweg with
    friction, fix shear/forcing, fix nve; the droplet starts as a tanh profile at
    (X/2, Y/2)), [dynamics] steps of dt; the SPH fields of the second half of the run,
-   time-averaged and remapped to the fixed lattice (pyworkflow.fields.endpoint_state).
-3. Both measured the same way (pyworkflow.shapes on the interpolated density):
+   time-averaged and remapped to the fixed lattice (pyworkflow.dynamics.fields.endpoint_state).
+3. Both measured the same way (pyworkflow.physics.shapes on the interpolated density):
    centre, liquid mass inside rho = (rho_v + rho_l)/2, equivalent radius, aspect ratio
    and tilt; and the row-averaged x velocity of the vapor far from the droplet.
 
@@ -31,11 +31,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import driver, fields  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
-from pyworkflow import shear as SH  # noqa: E402
-from pyworkflow.dynamics import run_dynamics  # noqa: E402
-from pyworkflow.shapes import image_shape  # noqa: E402
+from pyworkflow.path import driver
+from pyworkflow.dynamics import fields# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
+from pyworkflow.physics import shear as SH# noqa: E402
+from pyworkflow.dynamics.run import run_dynamics  # noqa: E402
+from pyworkflow.physics.shapes import image_shape  # noqa: E402
 
 
 def measures(geometry, m, P, sc):

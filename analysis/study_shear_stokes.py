@@ -35,8 +35,8 @@ import time
 
 import numpy as np
 
-from pyworkflow import shear
-from pyworkflow.lmpsession import PairSettings, ParticleSystem
+from pyworkflow.physics import shear
+from pyworkflow.lammps.session import PairSettings, ParticleSystem
 
 X, LY, RHO, ETA = 10.0, 20.0, 1.1, 1.0
 NX, EPS1, EPS2 = 2, 1.5, 1.0

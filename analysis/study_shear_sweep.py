@@ -10,7 +10,7 @@ forcing added to the Hamiltonian).  Printed and written (analysis/out/shear_swee
 * stationarity residuals of III and IV (relative to IV's initial rate);
 * IV and the transition state: aspect ratio a/b and tilt (degrees from +x) of the
   contour rho = (rho_v + rho_l)/2 (the half-excess contour for a diffuse nucleus),
-  centre and liquid mass of IV (pyworkflow.shapes);
+  centre and liquid mass of IV (pyworkflow.physics.shapes);
 * the non-gradient residual of the recipe: |b_adj(III)| / max |b| along the path, and
   the dip H_1 - H_III of the image next to III (DESIGN.md §4);
 * Mach number of III's peak velocity (sound speed of the vapor at rho_mean);
@@ -41,10 +41,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import driver  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
-from pyworkflow.action import endpoint_residuals  # noqa: E402
-from pyworkflow.shapes import image_shape  # noqa: E402
+from pyworkflow.path import driver# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
+from pyworkflow.path.action import endpoint_residuals  # noqa: E402
+from pyworkflow.physics.shapes import image_shape  # noqa: E402
 
 
 def scene_with(text: str, c: float, images: int | None):
@@ -71,7 +71,7 @@ def iv_status(sc, geometry, m, shape):
 def iv_only(text, c, images):
     """Relax IV alone (the string is skipped once the recipe has failed at a smaller c):
     its shape, or how it fails (blow-up, dissolved, drifted)."""
-    from pyworkflow import endpoints
+    from pyworkflow.path import endpoints
 
     sc = scene_with(text, c, images)
     fl, pa = sc.fluid, sc.path

@@ -3,7 +3,7 @@
 
 Each case is a scene derived from a base scene by a few edits, run with the default
 method settings (no dt, relax_*, tol or patience keys: what a user gets) through
-``pyworkflow.driver.run_path``.  Recorded per case: outcome ("converged", "not
+``pyworkflow.path.driver.run_path``.  Recorded per case: outcome ("converged", "not
 converged", "refused: <message>" for a UserError before any computation, "blew up:
 <message>"), barrier, iterations, wall time, endpoint B's stop reason and residual,
 whether H rises monotonically to the transition state and falls after it, the dip of
@@ -54,7 +54,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import scene as S  # noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
 from pyworkflow.errors import BlewUp, UserError  # noqa: E402
 
 OUT = ROOT / "analysis" / "out" / "stability"
@@ -148,8 +148,8 @@ def monotone(H, ts):
 
 
 def run_case(name, text, max_iter):
-    from pyworkflow import continuum as C
-    from pyworkflow import driver
+    from pyworkflow.continuum import solver as C
+    from pyworkflow.path import driver
 
     row = dict(case=name, scene=text)
     t = time.perf_counter()

@@ -23,8 +23,8 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
-from pyworkflow import driver  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
+from pyworkflow.path import driver# noqa: E402
+from pyworkflow.config import scene as S# noqa: E402
 
 SCENE = os.path.join(os.path.dirname(HERE), "inputs", "scenes", "droplet-2d-small.toml")
 

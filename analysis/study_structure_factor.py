@@ -39,9 +39,9 @@ import time
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
-import pyworkflow.validation as tv  # noqa: E402
+import pyworkflow.testing.reference as tv  # noqa: E402
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem  # noqa: E402
+from pyworkflow.lammps.session import PairSettings, ParticleSystem  # noqa: E402
 
 
 def table(res, kmax_print=8.0):

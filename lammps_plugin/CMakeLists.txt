@@ -71,8 +71,8 @@ set_target_properties(sphkortewegplugin PROPERTIES PREFIX "" SUFFIX ".so"
 
 install(TARGETS sphkortewegplugin LIBRARY DESTINATION pyworkflow/_plugin)
 
-# The remapped-rate kernels of pyworkflow.flow (plain C ABI, no LAMMPS, no MPI calls),
-# loaded by pyworkflow.native with ctypes.  Its name must not end in "plugin.so": LAMMPS
+# The remapped-rate kernels of pyworkflow.fixedpos.flow (plain C ABI, no LAMMPS, no MPI calls),
+# loaded by pyworkflow.runtime.native with ctypes.  Its name must not end in "plugin.so": LAMMPS
 # auto-loads every such file of the plugin folder.
 add_library(pwrates SHARED remap_rates.cpp)
 target_compile_options(pwrates PRIVATE -O3 -Wall -Wextra -Wno-psabi)

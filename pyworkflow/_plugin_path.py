@@ -16,7 +16,7 @@ PLUGIN_FILE = "sphkortewegplugin.so"
 
 def plugin_library(name: str = PLUGIN_FILE) -> str:
     """Absolute path of the installed plugin library (or of another library ``name``
-    installed beside it, such as pyworkflow.native's ``libpwrates.so``).
+    installed beside it, such as pyworkflow.runtime.native's ``libpwrates.so``).
 
     Looked up in the installed distribution's file list, so that it is found even
     when ``pyworkflow`` itself is imported from a source checkout.

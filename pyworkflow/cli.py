@@ -8,13 +8,13 @@
   (trajectory.lammpstrj and summary.h5 in OUTDIR, default ./dynamics-NAME);
 * ``action OUT.h5 [-o OUT.json]``: Freidlin-Wentzell action of a path file against its
   barrier, and the residual of the recipe's adjoint flow at endpoint A
-  (:mod:`pyworkflow.action`).
+  (:mod:`pyworkflow.path.action`).
 * ``continuum SCENE.toml [-o OUT.json] [--points-per-width P] [--images K]``: the
-  continuum reference of the scene's physics (:mod:`pyworkflow.continuum`): barrier,
+  continuum reference of the scene's physics (:mod:`pyworkflow.continuum.solver`): barrier,
   F_uniform, F_droplet, F_saddle, grid, wall time;
 * ``refine SCENE.toml [-o OUT.json] [--factors R ...] [--order P] [--relax-tol T]``: the path at two or
   three resolutions and the Richardson-extrapolated barrier with an error estimate,
-  against the continuum value (:mod:`pyworkflow.refine`).
+  against the continuum value (:mod:`pyworkflow.path.refine`).
 
 Exit codes: 0 done; 1 bad input (one line ``error: ...`` naming the key, file or
 option; also an unusable command line); 2 not converged, or interrupted by SIGINT /
@@ -54,7 +54,7 @@ def _warn(msg):
 
 
 def _positive(name, value):
-    from .errors import UserError
+    from pyworkflow.errors import UserError
 
     if value is not None and value < 1:
         raise UserError(f"{name} must be >= 1, got {value}")
@@ -62,12 +62,12 @@ def _positive(name, value):
 
 
 def _path(a):
-    from . import scene as S
+    from pyworkflow.config import scene as S
 
     _positive("--max-iter", a.max_iter)
     sc = S.load(a.scene)
     S.check_path(sc)  # physics first: a refused scene never imports LAMMPS
-    from .driver import run_path
+    from pyworkflow.path.driver import run_path
 
     a._resume_cmd = shlex.join(["python", "-m", "pyworkflow", "path", a.scene, "-o", a.output,
                                 "--resume"])
@@ -84,7 +84,7 @@ def _outdir(path, what="-o"):
     """An output folder that exists or can be made, and is writable (UserError)."""
     import tempfile
 
-    from .errors import UserError
+    from pyworkflow.errors import UserError
 
     if os.path.exists(path) and not os.path.isdir(path):
         raise UserError(f"{what} {path} exists and is not a folder")
@@ -98,8 +98,8 @@ def _outdir(path, what="-o"):
 
 
 def _report(a):
-    from . import pathfile
-    from .report import report
+    from pyworkflow.io import pathfile
+    from pyworkflow.report.figures import report
 
     pathfile.read_checked(a.pathfile)
     if a.outdir is not None:
@@ -117,10 +117,10 @@ def _action(a):
 
     import numpy as np
 
-    from . import pathfile
-    from . import scene as S
-    from .action import endpoint_residuals, path_action
-    from .driver import setup
+    from pyworkflow.io import pathfile
+    from pyworkflow.config import scene as S
+    from pyworkflow.path.action import endpoint_residuals, path_action
+    from pyworkflow.path.driver import setup
 
     st = pathfile.read_checked(a.pathfile)
     sc = S.parse(st.scene)
@@ -151,8 +151,8 @@ def _action(a):
 
 
 def _check(a):
-    from . import resources
-    from . import scene as S
+    from pyworkflow.config import resources
+    from pyworkflow.config import scene as S
 
     sc = S.load(a.scene)
     fl, pa = sc.fluid, sc.particles
@@ -171,12 +171,12 @@ def _check(a):
     print(f"droplet (classical nucleation in this box): critical radius {win['R_star']:.3g}, "
           f"stable radius {win['R_B']:.3g}, initial radius "
           f"{S.mass_balance_radius(sc) if sc.path.droplet_radius == 'auto' else sc.path.droplet_radius:.3g}")
-    from .engine import stabilize_eps
+    from pyworkflow.lammps.engine import stabilize_eps
 
     print(f"method: path.force {sc.path.force}, grid-scale mass penalty eps "
           f"{stabilize_eps(sc):.4g} (particles.stabilize = {pa.stabilize!r}; energy x volume / "
           f"mass^2), endpoint relaxation {sc.path.relax_stepper}")
-    from .timestep import SAFETY_WAVE, wave_limit
+    from pyworkflow.fixedpos.timestep import SAFETY_WAVE, wave_limit
 
     if sc.path.dt == "auto":
         print(f"pseudo-time step: path.dt = \"auto\", at most {SAFETY_WAVE * wave_limit(fl):.4g} "
@@ -201,9 +201,9 @@ def _check(a):
 
 
 def _dynamics(a):
-    from . import resources
-    from . import scene as S
-    from .dynamics import run_dynamics
+    from pyworkflow.config import resources
+    from pyworkflow.config import scene as S
+    from pyworkflow.dynamics.run import run_dynamics
 
     _positive("--steps", a.steps)
     sc = S.load(a.scene)
@@ -224,7 +224,7 @@ def _dynamics(a):
 
 def _json_out(path):
     """An output JSON file that can be written (UserError otherwise)."""
-    from .errors import UserError
+    from pyworkflow.errors import UserError
 
     p = os.path.abspath(path)
     if os.path.isdir(p):
@@ -239,15 +239,15 @@ def _json_out(path):
 def _continuum(a):
     import json
 
-    from . import continuum as C
-    from . import scene as S
+    from pyworkflow.continuum import solver as C
+    from pyworkflow.config import scene as S
 
     sc = S.load(a.scene)
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
     if not a.points_per_width > 0:
-        from .errors import UserError
+        from pyworkflow.errors import UserError
 
         raise UserError(f"--points-per-width must be > 0, got {a.points_per_width}")
     out = C.reference(sc, points_per_width=a.points_per_width, images=a.images)
@@ -266,8 +266,8 @@ def _continuum(a):
 def _refine(a):
     import json
 
-    from . import refine as RF
-    from . import scene as S
+    from pyworkflow.path import refine as RF
+    from pyworkflow.config import scene as S
 
     sc = S.load(a.scene)
     S.check_path(sc)
@@ -275,7 +275,7 @@ def _refine(a):
         _json_out(a.output)
     factors = a.factors
     if factors is not None and not 2 <= len(factors) <= 4:
-        from .errors import UserError
+        from pyworkflow.errors import UserError
 
         raise UserError(f"--factors takes two to four refinement factors, got {len(factors)}")
 
@@ -285,7 +285,7 @@ def _refine(a):
               f"{lv.converged}, {lv.wall_time:.1f} s", flush=True)
 
     if a.relax_tol is not None and not 0 < a.relax_tol < 1:
-        from .errors import UserError
+        from pyworkflow.errors import UserError
 
         raise UserError(f"--relax-tol must lie between 0 and 1, got {a.relax_tol}")
     res = RF.refine(sc, factors=factors, order=a.order, continuum=not a.no_continuum,
@@ -366,15 +366,15 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [x for x in argv if x != "--debug"]
-    from . import provenance
-    from .errors import BlewUp, Interrupted, UserError
+    from pyworkflow.io import provenance
+    from pyworkflow.errors import BlewUp, Interrupted, UserError
 
     provenance.set_command(argv)
-    from .parallel import launched_size
+    from pyworkflow.runtime.parallel import launched_size
 
     if launched_size() > 1:
         # under mpirun: every rank computes, rank 0 alone prints (and writes files)
-        from .parallel import world
+        from pyworkflow.runtime.parallel import world
 
         if not world().root:
             sys.stdout = sys.stderr = open(os.devnull, "w")

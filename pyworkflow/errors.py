@@ -2,7 +2,7 @@
 
 * :class:`UserError`: something the user can fix (a scene key, a file name, an
   option, the machine's memory).  The command line prints ``error: <message>`` on one
-  line and exits 1 (``--debug`` adds the traceback).  :class:`pyworkflow.scene.SceneError`
+  line and exits 1 (``--debug`` adds the traceback).  :class:`pyworkflow.config.scene.SceneError`
   and :class:`PathFileError` are kinds of it.  It subclasses ``ValueError`` so that
   code written against the earlier ``ValueError`` still catches it.
 * :class:`BlewUp`: a computation became unstable (non-finite values, a non-positive
@@ -10,6 +10,9 @@
   change.  Exit 3.
 * :class:`Interrupted`: SIGINT or SIGTERM arrived; whatever could be kept was written
   (the message says where and how to continue).  Exit 2 ("not finished").
+
+Every error class of the package is defined here; the modules that raise them import
+them (and re-export the ones their callers used to find there).
 """
 
 from __future__ import annotations
@@ -25,8 +28,56 @@ class PathFileError(UserError):
     """A path file (or checkpoint) that is missing, unreadable or not a path file."""
 
 
+class SceneError(UserError):
+    """A scene file has a missing, unknown or impossible key."""
+
+
+class SceneFileNotFound(SceneError, FileNotFoundError):
+    """The scene file does not exist."""
+
+
+class ModelError(ValueError):
+    """Parameters for which a model quantity does not exist (e.g. no coexistence)."""
+
+
+class NoDroplet(UserError):
+    """The droplet dissolves in the continuum: no second minimum (exit 1, names
+    fluid.rho_mean)."""
+
+
 class BlewUp(RuntimeError):
     """A computation blew up; the message names the setting to change."""
+
+
+class PathDiverged(BlewUp):
+    """The string iteration blew up; the last good state is in the checkpoint."""
+
+
+class ContinuumError(BlewUp):
+    """A critical point was not found (the message says which and what to change; exit 3)."""
+
+
+class DynamicsBlewUp(BlewUp):
+    """The dynamics went unstable.  The message says what went wrong first and whether
+    the step is the cause (it then names dynamics.dt).  Attributes: ``cause`` (the key to
+    change: "dynamics.dt", "fluid.kT", "shear.c", or "" when it is not known), ``limit``
+    (:class:`pyworkflow.dynamics.run.StabilityLimit` or None), ``first``
+    (:class:`pyworkflow.dynamics.run.FirstBad` or None)."""
+
+    def __init__(self, message: str, cause: str = "", limit=None, first=None):
+        super().__init__(message)
+        self.cause, self.limit, self.first = cause, limit, first
+
+
+class RelaxationBrokeDown(FloatingPointError):
+    """The endpoint relaxation broke down (a divergence or a non-positive mass) at the
+    flow's pseudo-time ``pseudo_time`` (time units of the flow): the driver retries with a
+    smaller step and tells a breakdown that does not move with the step from one that
+    does."""
+
+    def __init__(self, message: str, pseudo_time: float):
+        super().__init__(message)
+        self.pseudo_time = float(pseudo_time)
 
 
 class Interrupted(Exception):

@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice  # noqa: F401
-from pyworkflow.validation import random_config  # noqa: F401  (shared with analysis/)
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice  # noqa: F401
+from pyworkflow.testing.reference import random_config  # noqa: F401  (shared with analysis/)
 
 
 @pytest.fixture
@@ -53,8 +53,8 @@ def small_path(tmp_path_factory):
     tests that run the driver build their own setup (fixture ``small_setup``)."""
     import time
 
-    from pyworkflow import driver
-    from pyworkflow import scene as S
+    from pyworkflow.path import driver
+    from pyworkflow.config import scene as S
 
     sc = S.load(SMALL_SCENE)
     su = driver.setup(sc)
@@ -70,8 +70,8 @@ def small_path(tmp_path_factory):
 def small_setup():
     """A fresh driver.setup of the main-job scene (geometry and LAMMPS engine, 0.15 s),
     for tests that run the driver themselves."""
-    from pyworkflow import driver
-    from pyworkflow import scene as S
+    from pyworkflow.path import driver
+    from pyworkflow.config import scene as S
 
     su = driver.setup(S.load(SMALL_SCENE))
     yield su
@@ -110,7 +110,7 @@ def tiny_scene(**path_keys):
     """The tiny scene with [path] keys added or replaced (values as TOML literals)."""
     import re
 
-    from pyworkflow import scene as S
+    from pyworkflow.config import scene as S
 
     text = TINY_SCENE
     for k, v in path_keys.items():
@@ -126,7 +126,7 @@ def tiny_scene(**path_keys):
 def tiny_path(tmp_path_factory):
     """Converged path of the tiny scene with its own setup, shared read-only:
     dict(scene, setup, state (read-only copy), file)."""
-    from pyworkflow import driver
+    from pyworkflow.path import driver
 
     sc = tiny_scene()
     su = driver.setup(sc)
@@ -137,7 +137,7 @@ def tiny_path(tmp_path_factory):
 
 
 def documented_kernel(r2, sigma, rc, dim, tapered=True):
-    """W(r) of the pair style's documentation, written out here (not pyworkflow.kernel):
+    """W(r) of the pair style's documentation, written out here (not pyworkflow.physics.kernel):
     tapered (the default) c [e^-u - e^-Q (1 - (u - Q) + (u - Q)^2 / 2)] or the cut
     Gaussian c e^-u, u = r^2/sigma^2, Q = rc^2/sigma^2, 0 beyond rc; c from a numerical
     radial quadrature of the shape over the ball of radius rc (1e-12 relative)."""

@@ -1,4 +1,4 @@
-"""The continuum reference (pyworkflow.continuum) on small grids: the discrete
+"""The continuum reference (pyworkflow.continuum.solver) on small grids: the discrete
 gradient and Hessian against finite differences, exponential convergence in the grid,
 the index of the critical points (one negative constrained-Hessian eigenvalue at the
 saddle, none at the droplet, translation modes removed), the flat-interface tension
@@ -14,8 +14,8 @@ import os
 import numpy as np
 import pytest
 
-from pyworkflow import continuum as C
-from pyworkflow import models as M
+from pyworkflow.continuum import solver as C
+from pyworkflow.physics import models as M
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DW = M.make("doublewell", A=0.5, rho_v=1.0, rho_l=3.0)

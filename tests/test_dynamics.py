@@ -1,5 +1,5 @@
-"""Dynamics: the LAMMPS input scripts of inputs/, pyworkflow.dynamics (the library-
-interface runs of a scene and their output), determinism, and pyworkflow.fields (the
+"""Dynamics: the LAMMPS input scripts of inputs/, pyworkflow.dynamics.run (the library-
+interface runs of a scene and their output), determinism, and pyworkflow.dynamics.fields (the
 averaged SPH fields of a trajectory and their remap to the lattice of a scene).
 
 Real LAMMPS, no mocks; small systems and short runs (the scripts with their variables
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from pyworkflow import cli
-from pyworkflow import scene as S
-from pyworkflow.dynamics import DynamicsRun, geometry, initial_masses, read_summary
-from pyworkflow.fields import average_fields, endpoint_state, load_run
+from pyworkflow.config import scene as S
+from pyworkflow.dynamics.run import DynamicsRun, geometry, initial_masses, read_summary
+from pyworkflow.dynamics.fields import average_fields, endpoint_state, load_run
 
 ROOT = Path(__file__).resolve().parents[1]
 LMP = ROOT / ".venv" / "bin" / "lmp"
@@ -107,7 +107,7 @@ def test_input_script_runs_and_trajectory_reads(name, tmp_path):
 
 
 # --------------------------------------------------------------------------------------
-# 2. pyworkflow.dynamics
+# 2. pyworkflow.dynamics.run
 # --------------------------------------------------------------------------------------
 
 BASE = """
@@ -263,12 +263,12 @@ def test_cli_writes_trajectory_and_summary(tmp_path):
 
 
 # --------------------------------------------------------------------------------------
-# 3. pyworkflow.fields
+# 3. pyworkflow.dynamics.fields
 # --------------------------------------------------------------------------------------
 
 
 def _run_to(tmp_path, sc, steps):
-    from pyworkflow.dynamics import run_dynamics
+    from pyworkflow.dynamics.run import run_dynamics
 
     run_dynamics(sc, tmp_path, steps=steps, quiet=True)
     return load_run(tmp_path)

@@ -1,4 +1,4 @@
-"""The LAMMPS engine at fixed positions (pyworkflow.engine.FixedEngine) against
+"""The LAMMPS engine at fixed positions (pyworkflow.lammps.engine.FixedEngine) against
 independent references: finite differences of F_h in mass and in position space, a
 fresh LAMMPS system built for every state, LAMMPS's own kinetic energy (compute ke),
 and the pair friction written out in numpy from the pair-style documentation, with
@@ -16,8 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from pyworkflow.engine import FixedEngine
-from pyworkflow.lmpsession import PairSettings, ParticleSystem
+from pyworkflow.lammps.engine import FixedEngine
+from pyworkflow.lammps.session import PairSettings, ParticleSystem
 
 L, H, SIGMA, KAPPA = 6.0, 0.5, 0.6, 1.0
 RC = 3 * SIGMA

@@ -1,4 +1,4 @@
-"""The grid-scale mass-rate filter (pyworkflow.filters) and the density-ratio-10 droplet
+"""The grid-scale mass-rate filter (pyworkflow.fixedpos.filters) and the density-ratio-10 droplet
 endpoint (issue 9, part 3).
 
 Without the filter the relaxed ratio-10 droplet is a saddle of the discrete F_h along
@@ -21,8 +21,8 @@ import os
 import numpy as np
 import pytest
 
-from pyworkflow.filters import GridScaleFilter, filtered_flow
-from pyworkflow.lattice import square_lattice
+from pyworkflow.fixedpos.filters import GridScaleFilter, filtered_flow
+from pyworkflow.physics.lattice import square_lattice
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -70,8 +70,8 @@ def _relax(flow, m, dt, steps, filt, scale=None):
 
 
 def test_ratio10_droplet_is_stationary_with_the_filter():
-    from pyworkflow import driver, endpoints
-    from pyworkflow import scene as S
+    from pyworkflow.path import driver, endpoints
+    from pyworkflow.config import scene as S
 
     # the flow of 0.2 where the drift was measured: the particle force F^C and the plain
     # F_h (no grid-scale mass penalty); the defaults of 0.3 do not drift (test below)
@@ -105,8 +105,8 @@ def test_ratio10_droplet_is_stationary_with_the_defaults():
     masses within 1 % (without the penalty and with the particle force of 0.2 they
     grow 10x in the same time: the test above).  Tolerances: the minimization stops at
     1e-6; an unstable mode would grow by e^(0.04 t) ~ 50x over t = 100."""
-    from pyworkflow import driver, endpoints
-    from pyworkflow import scene as S
+    from pyworkflow.path import driver, endpoints
+    from pyworkflow.config import scene as S
 
     sc = S.load(os.path.join(ROOT, "inputs", "scenes", "droplet-2d-ratio10.toml"))
     assert sc.path.dt == "auto" and sc.path.relax_dt == "auto" and sc.path.tol == 1e-3  # defaults
@@ -119,7 +119,7 @@ def test_ratio10_droplet_is_stationary_with_the_defaults():
         assert B["info"]["stop"] == "tolerance" and B["info"]["residual"] <= 1e-6
         # ... as the minimum of F_h with the "auto" penalty (not raised, not the flow):
         # measured 64 evaluations
-        from pyworkflow.stabilize import auto_penalty
+        from pyworkflow.physics.stabilize import auto_penalty
 
         assert B["info"]["stabilize"] == pytest.approx(auto_penalty(sc), rel=1e-12)
         assert B["info"]["iterations"] <= 500

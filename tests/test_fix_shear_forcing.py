@@ -31,8 +31,8 @@ import pytest
 import pyworkflow  # noqa: F401  (loads libmpi, puts the plugin on LAMMPS_PLUGIN_PATH)
 import lammps
 
-from pyworkflow.shear import stokes_profile
-from pyworkflow.lmpsession import PairSettings, ParticleSystem
+from pyworkflow.physics.shear import stokes_profile
+from pyworkflow.lammps.session import PairSettings, ParticleSystem
 
 
 # ---------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""The downhill and adjoint flows of images (pyworkflow.flow) against exact identities
+"""The downhill and adjoint flows of images (pyworkflow.fixedpos.flow) against exact identities
 and the energy law of DESIGN.md §3: both flows decrease H = F_h + sum |P|^2/(2m).
 
 The energy law is checked with the chain rule, independent of the flow's own energy
@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow import driver, endpoints
-from pyworkflow.flow import Flow
+from pyworkflow.path import driver, endpoints
+from pyworkflow.fixedpos.flow import Flow
 
 from conftest import documented_kernel, tiny_scene
 
@@ -65,9 +65,9 @@ def test_rate_parts_are_eq15_of_the_particle_rates(su_particle):
     (0, -R v) (the remap B of the friction; field_rate itself is checked against
     analytic fields in test_remap_analytic.py).  1e-12 of each part.  Using P for v, or
     adding the friction without remapping it, is off by > 1 %."""
-    from pyworkflow.lmpsession import ParticleSystem
+    from pyworkflow.lammps.session import ParticleSystem
 
-    from pyworkflow.engine import pair_settings
+    from pyworkflow.lammps.engine import pair_settings
 
     su = su_particle
     fl, g = su.flow, su.geometry
@@ -93,8 +93,8 @@ def test_chemical_force_is_the_adjoint_of_the_mass_rate(su, su_particle):
     sum_k F^mu_k . v_k equals -sum_j mu_j dm_j/dt of the flow's own mass rate (1e-12 of
     either side); Q instead of Q^T (or a sign error) breaks it by O(1).  The momentum
     rate is eq. (15) with F^mu in place of F^C, the mass rate is unchanged."""
-    from pyworkflow.engine import pair_settings
-    from pyworkflow.lmpsession import ParticleSystem
+    from pyworkflow.lammps.engine import pair_settings
+    from pyworkflow.lammps.session import ParticleSystem
 
     fl, g = su.flow, su.geometry
     assert fl.chemical

@@ -26,8 +26,8 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from pyworkflow import native
-from pyworkflow.lmpsession import PairSettings, ParticleSystem
+from pyworkflow.runtime import native
+from pyworkflow.lammps.session import PairSettings, ParticleSystem
 
 mp.mp.dps = 120
 REL = 1e-13

@@ -12,7 +12,7 @@ import pytest
 import pyworkflow  # noqa: F401  (puts the plugin on LAMMPS_PLUGIN_PATH)
 import lammps
 
-from pyworkflow.kernel import Kernel
+from pyworkflow.physics.kernel import Kernel
 
 STYLE = "sph/korteweg sigma 0.6 kappa 1.0 fe doublewell 0.5 1.0 3.0"
 

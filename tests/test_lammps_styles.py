@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 import pyworkflow  # noqa: F401  (loads libmpi before liblammps)
 import lammps
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice
 
 ROOT = Path(__file__).resolve().parents[1]
 LMP = ROOT / ".venv" / "bin" / "lmp"

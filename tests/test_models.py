@@ -1,4 +1,4 @@
-"""The free-energy registry (pyworkflow.models): formulas against finite differences,
+"""The free-energy registry (pyworkflow.physics.models): formulas against finite differences,
 the closed forms of the double well against the generic integrals, the van der Waals
 phase diagram, and the registry's use by scenes and pair settings.  No LAMMPS."""
 
@@ -11,8 +11,8 @@ import re
 import numpy as np
 import pytest
 
-from pyworkflow import models as M
-from pyworkflow import scene as S
+from pyworkflow.physics import models as M
+from pyworkflow.config import scene as S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "inputs", "scenes", "droplet-2d-small.toml")
@@ -109,7 +109,7 @@ images = 8
 
 
 def test_vdw_scene_uses_the_registry():
-    from pyworkflow.engine import pair_settings
+    from pyworkflow.lammps.engine import pair_settings
 
     s = S.parse(VDW_SCENE)
     assert s.fluid.model == "vdw" and s.fluid.A is None
@@ -165,7 +165,7 @@ def test_pressure_floor_and_background_pressure_in_pair_settings():
     for the main double well (at rho = 2.532), 30.42 for the ratio-10 one (at 7.80); 0 for
     this van der Waals fluid (p - omega >= 0.2 there).  The scene key fluid.p_background
     reaches the pair style as ``pb``; "auto" is 1.1 x the floor."""
-    from pyworkflow.engine import pair_settings
+    from pyworkflow.lammps.engine import pair_settings
 
     assert DW.pressure_floor() == pytest.approx(2.4456, abs=1e-3)
     r10 = M.make("doublewell", A=0.02, rho_v=1.0, rho_l=10.0)
@@ -186,7 +186,7 @@ def test_closed_box_cnt_of_the_scene_check_matches_the_continuum_module():
     """scene.droplet_window (linearized Laplace condition, used by `check`) and
     continuum.cnt_barrier (equal chemical potentials) give the same critical radius
     within 3 % for the double well and van der Waals (mu_coex != 0) scenes."""
-    from pyworkflow import continuum as C
+    from pyworkflow.continuum import solver as C
 
     for s in (S.load(SMALL), S.parse(VDW_SCENE)):
         w = S.droplet_window(s)

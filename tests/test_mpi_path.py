@@ -11,8 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from pyworkflow import pathfile
-from pyworkflow.parallel import Context, block
+from pyworkflow.io import pathfile
+from pyworkflow.runtime.parallel import Context, block
 
 from conftest import TINY_SCENE
 
@@ -115,7 +115,7 @@ def test_blocks_of_images_give_the_serial_string(tmp_path, np_, keys):
     (the first reparametrizations reach beyond the neighbours), with the climbing
     image on and the stepper's state written and read back halfway, 40 iterations on
     2, 3 and 6 ranks give the serial string bit for bit: every sum over entries is
-    taken per image in one order (pyworkflow.native), so no rank's split changes a
+    taken per image in one order (pyworkflow.runtime.native), so no rank's split changes a
     bit.  (Planted: Flow.inner by BLAS products again: the 2-rank string differs.)"""
     ser = _string_run(tmp_path, 1, 40, **keys)
     par = _string_run(tmp_path, np_, 40, **keys)

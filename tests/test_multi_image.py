@@ -2,7 +2,7 @@
 per-image reference: several images at the same fixed positions in one LAMMPS run give
 the forces, friction forces, chemical potentials and energies of one run per image.
 
-Reference: :class:`pyworkflow.engine.FixedEngine` (one ``run 1`` per image, the mode
+Reference: :class:`pyworkflow.lammps.engine.FixedEngine` (one ``run 1`` per image, the mode
 tested against finite differences in test_engine_fd.py).  The multi-image loop reuses
 the pairs and kernel values of its first image and otherwise runs the same arithmetic,
 so the agreement is at round-off: 1e-12 relative to the largest entry (measured 0,
@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow import driver
-from pyworkflow.engine import FixedEngine, MultiImageEngine, pair_settings
+from pyworkflow.path import driver
+from pyworkflow.lammps.engine import FixedEngine, MultiImageEngine, pair_settings
 
 from conftest import tiny_scene
 
@@ -69,7 +69,7 @@ def test_multi_image_equals_per_image_without_forcing():
 
 def test_multi_image_equals_per_image_with_shear_forcing():
     text_scene = tiny_scene()
-    from pyworkflow.scene import Shear
+    from pyworkflow.config.scene import Shear
 
     sc = text_scene
     sc.shear = Shear(c=0.05, nx=2, eps1=1.5, eps2=1.0)
@@ -77,7 +77,7 @@ def test_multi_image_equals_per_image_with_shear_forcing():
 
 
 def test_images_keyword_is_checked():
-    from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+    from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice
 
     x = square_lattice((4.0, 4.0), 0.5)
     m = np.full(len(x), 0.3)
@@ -96,7 +96,7 @@ def test_images_keyword_is_checked():
 def test_path_with_multi_image_engine_equals_per_image_path(tiny_path, tmp_path):
     """The converged tiny path (default engine: multi-image) equals the path computed with
     one LAMMPS run per image, bit for bit: same iterations, barrier, masses, momenta."""
-    from pyworkflow.engine import MultiImageEngine as MIE
+    from pyworkflow.lammps.engine import MultiImageEngine as MIE
 
     assert isinstance(tiny_path["setup"].engine, MIE)
     sc = tiny_scene(engine='"per-image"')

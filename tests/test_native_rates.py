@@ -1,5 +1,5 @@
-"""The compiled remapped rates (pyworkflow.native, lammps_plugin/remap_rates.cpp)
-against the scipy reference of pyworkflow.flow (Flow.rate_parts_reference,
+"""The compiled remapped rates (pyworkflow.runtime.native, lammps_plugin/remap_rates.cpp)
+against the scipy reference of pyworkflow.fixedpos.flow (Flow.rate_parts_reference,
 chemical_force_reference; those are checked against eq. (15) and the energy law in
 test_flow.py and against analytic fields in test_remap_analytic.py).
 
@@ -18,9 +18,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow import driver, endpoints, native
-from pyworkflow import scene as S
-from pyworkflow.string import linear_string
+from pyworkflow.path import driver, endpoints
+from pyworkflow.runtime import native
+from pyworkflow.config import scene as S
+from pyworkflow.path.pathstring import linear_string
 
 from conftest import TINY_SCENE
 from test_dynamics import SHEAR  # the [shear] table of the shipped shear scene
@@ -112,7 +113,7 @@ def test_one_image_and_many_images_agree():
 
 
 def test_per_image_sums_are_the_same_bits_in_any_block_of_images():
-    """The string's sums per image (pyworkflow.native: wdot for the metric, kinetic,
+    """The string's sums per image (pyworkflow.runtime.native: wdot for the metric, kinetic,
     rowsum, Anderson's hdots and hcomb) equal their numpy formulas (1e-13 of the
     largest value: the same products summed in another order) and give each image the same bits in
     every contiguous block of 18 images (all 171 blocks; rows of 1,600 and 1,601

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice
 
 SIGMA = 0.6
 SPACING = 0.5

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import random_config
-from pyworkflow.lattice import square_lattice
+from pyworkflow.physics.lattice import square_lattice
 
 H = 1e-5
 TOL = 1e-6
@@ -190,8 +190,8 @@ def test_custom_arrays_grow_with_the_atom_arrays(make_system):
 def test_kernel_normalization_matches_numpy(make_system, dim, kernel):
     """A uniform lattice of masses m = rho0 * spacing^d has SPH density rho0 up to the
     lattice-sum error of a kernel 2 spacings wide (1e-5 here), for both kernels: the
-    C++ normalization constant equals the numpy one (pyworkflow.kernel.norm)."""
-    from pyworkflow.kernel import Kernel
+    C++ normalization constant equals the numpy one (pyworkflow.physics.kernel.norm)."""
+    from pyworkflow.physics.kernel import Kernel
 
     h = 0.25
     box = (4.0,) * dim if dim == 2 else (3.0,) * dim

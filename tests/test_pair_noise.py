@@ -8,7 +8,7 @@ independent numbers xi of mean 0 and variance 1 for each pair and step:
 
     C_i = (2 kT / dt) sum_j gamma_ij (alpha I + beta e_ij e_ij^T)
 
-(written here in numpy from ``pyworkflow.kernel``, an implementation of W independent of
+(written here in numpy from ``pyworkflow.physics.kernel``, an implementation of W independent of
 the plugin's).  Whitened with the Cholesky factor of C_i, the noise of every atom and
 step must have mean 0, identity covariance and no correlation from one step to the
 next, for both distributions of xi (``noise uniform``, the default, and ``noise
@@ -29,8 +29,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pyworkflow.kernel import Kernel
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+from pyworkflow.physics.kernel import Kernel
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice
 
 SIGMA, SPACING, KAPPA, ETA, KT, DT = 0.6, 0.5, 1.0, 1.3, 0.02, 0.005
 FE = ("doublewell", 0.5, 1.0, 3.0)

@@ -12,8 +12,9 @@ import h5py
 import numpy as np
 import pytest
 
-from pyworkflow import driver, pathfile
-from pyworkflow import scene as S
+from pyworkflow.path import driver
+from pyworkflow.io import pathfile
+from pyworkflow.config import scene as S
 
 from conftest import SMALL_SCENE
 

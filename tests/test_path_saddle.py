@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pyworkflow import driver, saddle
+from pyworkflow.path import driver, saddle
 
 from conftest import tiny_scene
 

@@ -1,4 +1,4 @@
-"""The path-file contract (DESIGN.md §6, pyworkflow.pathfile) by value: the file written
+"""The path-file contract (DESIGN.md §6, pyworkflow.io.pathfile) by value: the file written
 by a converged run of the tiny scene (conftest.py), read back with h5py, against what
 the run returned and against values recomputed here from the file's own datasets:
 the barrier H_TS - H_A from images/energy, the kinetic energy sum |P|^2/2m, F_h of
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import pyworkflow
-from pyworkflow import pathfile
-from pyworkflow.lmpsession import PairSettings, ParticleSystem
+from pyworkflow.io import pathfile
+from pyworkflow.lammps.session import PairSettings, ParticleSystem
 
 from conftest import TINY_SCENE, documented_kernel
 

@@ -1,4 +1,4 @@
-"""Richardson extrapolation over particle resolutions (pyworkflow.refine): the
+"""Richardson extrapolation over particle resolutions (pyworkflow.path.refine): the
 extrapolation formulas on synthetic data, the refined scenes (sigma/h, rc/h fixed,
 numeric steps scaled by h^2, boxes that must fit), the scene writer, and the
 ``refine`` command on the tiny scene (two levels, ~10 s with LAMMPS)."""
@@ -13,8 +13,8 @@ import re
 
 import pytest
 
-from pyworkflow import refine as R
-from pyworkflow import scene as S
+from pyworkflow.path import refine as R
+from pyworkflow.config import scene as S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = sorted(glob.glob(os.path.join(ROOT, "inputs", "scenes", "*.toml")))

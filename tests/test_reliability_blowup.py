@@ -25,8 +25,11 @@ import sys
 
 import pytest
 
-from pyworkflow import cli, driver, dynamics, pathfile
-from pyworkflow import scene as S
+from pyworkflow import cli
+from pyworkflow.path import driver
+from pyworkflow.dynamics import run as dynamics
+from pyworkflow.io import pathfile
+from pyworkflow.config import scene as S
 
 from conftest import TINY_SCENE
 from test_models import VDW_SCENE as VDW  # a shallow van der Waals droplet
@@ -318,7 +321,7 @@ def test_unstable_relaxation_step_is_reduced_automatically(tmp_path, capsys):
     bit the uninterrupted run.  (The plain relaxation step, relax_stepper = "explicit":
     the accelerated default does not break down at dt = 0.3 in the relaxation; its
     string then does not converge, exit 2.)"""
-    from pyworkflow import pathfile
+    from pyworkflow.io import pathfile
     import numpy as np
 
     sc = tmp_path / "s.toml"
@@ -348,7 +351,7 @@ def test_string_blowup_is_exit_3_and_keeps_the_relaxed_checkpoint(tmp_path, caps
     """path.dt = 0.6 (6 x the scene's): the string blows up within a few iterations;
     exit 3 naming path.dt; the file holds the last good state (finite, positive
     masses, not converged)."""
-    from pyworkflow import pathfile
+    from pyworkflow.io import pathfile
     import numpy as np
 
     sc = tmp_path / "s.toml"
@@ -407,7 +410,7 @@ def test_instability_of_the_discretization_is_not_blamed_on_the_step(tmp_path, c
     sc = tmp_path / "r100.toml"
     # the flow of 0.2 (particle force F^C, explicit relaxation of B) at 0.3's default
     # step 0.05: the defaults minimize B instead (next test), and "auto" would take
-    # 0.00115, the sound-wave limit of this liquid (pyworkflow.timestep)
+    # 0.00115, the sound-wave limit of this liquid (pyworkflow.fixedpos.timestep)
     sc.write_text(RATIO100 + 'force = "particle"\nrelax_stepper = "explicit"\ndt = 0.05\n')
     out = tmp_path / "p.h5"
     rc = cli.main(["path", str(sc), "-o", str(out), "--quiet"])
@@ -425,7 +428,8 @@ def test_ratio100_droplet_is_a_minimum_once_the_penalty_is_raised(capsys):
     binodal values (1 and 100) within 5 %, and the engine keeps the raised eps for the
     string (info["stabilize"]).  (The whole path: 3,000 iterations to residual 1.2e-3,
     barrier 7,301 against the continuum 7,338, -0.5 %; README.)"""
-    from pyworkflow import driver, stabilize
+    from pyworkflow.path import driver
+    from pyworkflow.physics import stabilize
 
     sc = S.parse(RATIO100)
     su = driver.setup(sc)
@@ -479,7 +483,7 @@ def test_minimization_that_leaves_the_droplet_falls_back_to_the_flow(capsys):
     minimum (measured: the densest cell 1.0 < the mid density 1.74); the driver says so
     and relaxes B with the flow instead, which keeps the droplet (densest cell above
     the mid density).  Without the check the run stops with "endpoint B dissolved"."""
-    from pyworkflow import driver
+    from pyworkflow.path import driver
 
     sc = S.parse(VDW)
     su = driver.setup(sc)

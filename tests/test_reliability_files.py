@@ -15,7 +15,8 @@ import h5py
 import numpy as np
 import pytest
 
-from pyworkflow import cli, pathfile
+from pyworkflow import cli
+from pyworkflow.io import pathfile
 from pyworkflow.errors import PathFileError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

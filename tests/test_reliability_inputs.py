@@ -18,7 +18,7 @@ import sys
 import pytest
 
 from pyworkflow import cli
-from pyworkflow import scene as S
+from pyworkflow.config import scene as S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = os.path.join(ROOT, "inputs", "scenes", "droplet-2d-small.toml")
@@ -128,7 +128,7 @@ def test_discretization_is_checked(old, new, key, what):
 def test_shipped_scenes_pass_every_check():
     """All scenes of inputs/scenes (the sheared one included) load, pass the path
     checks and fit in memory."""
-    from pyworkflow import resources
+    from pyworkflow.config import resources
 
     files = sorted(glob.glob(os.path.join(ROOT, "inputs", "scenes", "*.toml")))
     assert len(files) >= 4

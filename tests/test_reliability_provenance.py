@@ -124,7 +124,7 @@ def test_status_line_period():
     """StatusLine writes at most one line per period, and one when it closes."""
     import io
 
-    from pyworkflow.progress import StatusLine
+    from pyworkflow.runtime.progress import StatusLine
 
     buf = io.StringIO()
     s = StatusLine(100, "job", file=buf, every=3600)

@@ -20,8 +20,8 @@ import tomllib
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pyworkflow import resources
-from pyworkflow import scene as S
+from pyworkflow.config import resources
+from pyworkflow.config import scene as S
 from pyworkflow.errors import UserError
 
 BASE = tomllib.loads("""

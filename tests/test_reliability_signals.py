@@ -209,7 +209,7 @@ def test_sigterm_during_dynamics_writes_the_summary(tmp_path):
     """SIGTERM mid-run (100,000 steps would take minutes): the run stops at the end of
     its chunk, exit 2, one line saying what was written; summary.h5 has status
     "interrupted", the steps done, their thermo rows and the final state."""
-    from pyworkflow.dynamics import read_summary
+    from pyworkflow.dynamics.run import read_summary
 
     sc = tmp_path / "d.toml"
     sc.write_text(DYN)

@@ -1,4 +1,4 @@
-"""Voronoi quadrature and the sparse remap operators (pyworkflow.remap).
+"""Voronoi quadrature and the sparse remap operators (pyworkflow.fixedpos.remap).
 
 The remapped update of an image by the sparse B, Q operators must equal the
 computation on the quadrature grid (interpolate the field rate of eq. (15) on the grid
@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow.kernel import Kernel, norm
-from pyworkflow.lattice import hex_lattice, positions, square_lattice
-from pyworkflow.remap import Geometry
+from pyworkflow.physics.kernel import Kernel, norm
+from pyworkflow.physics.lattice import hex_lattice, positions, square_lattice
+from pyworkflow.fixedpos.remap import Geometry
 
 
 def geometry(dim=2, n=12, h=0.5, q=2, normalize=True):

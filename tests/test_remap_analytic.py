@@ -1,4 +1,4 @@
-"""The remap operators (pyworkflow.remap) against analytic fields.
+"""The remap operators (pyworkflow.fixedpos.remap) against analytic fields.
 
 References written apart from the code: smooth periodic fields are finite sums of
 Fourier modes e^{i q.x}, so everything the remap computes from them is known in closed
@@ -30,8 +30,8 @@ import numpy as np
 import pytest
 from scipy import integrate, special
 
-from pyworkflow.kernel import Kernel
-from pyworkflow.remap import Geometry
+from pyworkflow.physics.kernel import Kernel
+from pyworkflow.fixedpos.remap import Geometry
 
 L, H, SIGMA, RC = 6.0, 0.5, 0.6, 1.8  # 12 x 12 particles, the project's sigma/h = 1.2
 NALIAS = 1
@@ -264,7 +264,7 @@ def test_normalization_conserves_mass_and_momentum_on_irregular_cells(lattice_ki
     > 1e-6, so the normalization has work to do); after normalization they are 1 and 0
     to round-off (1e-13), so field_rate conserves the total mass exactly and changes the
     total momentum by the total particle force only (1e-12 of the sums of magnitudes)."""
-    from pyworkflow.lattice import hex_lattice, square_lattice
+    from pyworkflow.physics.lattice import hex_lattice, square_lattice
 
     if lattice_kind == "hex":
         box = (6.0, 6.0 * math.sqrt(3))

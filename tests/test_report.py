@@ -1,4 +1,4 @@
-"""Figures of a path file (pyworkflow.report) on small synthetic path files.
+"""Figures of a path file (pyworkflow.report.figures) on small synthetic path files.
 
 The path files are made with pathfile.write from a scene text (the small 2D droplet
 scene with a smaller box): a tanh droplet that grows along the images, small radial
@@ -17,9 +17,10 @@ matplotlib.use("Agg")
 import matplotlib.image as mpimg  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pyworkflow import pathfile, scene  # noqa: E402
-from pyworkflow.lattice import positions as lattice_positions  # noqa: E402
-from pyworkflow.report import build_plane, report, saddle_of, snapshot_indices  # noqa: E402
+from pyworkflow.io import pathfile
+from pyworkflow.config import scene# noqa: E402
+from pyworkflow.physics.lattice import positions as lattice_positions  # noqa: E402
+from pyworkflow.report.figures import build_plane, report, saddle_of, snapshot_indices  # noqa: E402
 
 SCENE = Path(__file__).resolve().parents[1] / "inputs" / "scenes" / "droplet-2d-small.toml"
 

@@ -10,7 +10,7 @@ import re
 import numpy as np
 import pytest
 
-from pyworkflow import scene as S
+from pyworkflow.config import scene as S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = sorted(glob.glob(os.path.join(ROOT, "inputs", "scenes", "*.toml")))
@@ -131,7 +131,7 @@ def test_droplet_has_lower_free_energy_than_uniform_vapor(path):
     stationary on the lattice), and it is still a droplet (its densest cell is near
     rho_l).  Large scenes (20k particles, 3D) are marked slow: run them with
     `pytest -m slow tests/test_scene.py` (minutes)."""
-    from pyworkflow.driver import relax_endpoints, setup
+    from pyworkflow.path.driver import relax_endpoints, setup
 
     s = S.load(path)
     s.path.relax_max_iter = min(s.path.relax_max_iter, 1500)

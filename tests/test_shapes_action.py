@@ -1,5 +1,5 @@
-"""Droplet shape measures (pyworkflow.shapes) against analytic ellipses, and the
-Freidlin-Wentzell action of a path (pyworkflow.action) against the exact identity of a
+"""Droplet shape measures (pyworkflow.physics.shapes) against analytic ellipses, and the
+Freidlin-Wentzell action of a path (pyworkflow.path.action) against the exact identity of a
 gradient system: along the uphill branch of a minimum energy path the action equals the
 energy barrier H_TS - H_A."""
 
@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from pyworkflow.shapes import droplet_shape
+from pyworkflow.physics.shapes import droplet_shape
 
 
 def ellipse_field(a, b, tilt_deg, centre, box=(20.0, 16.0), h=0.125, width=0.5):
@@ -71,7 +71,7 @@ def test_action_of_the_gradient_path_is_its_barrier(small_path):
     converge under refinement of the string (40 images: 1.052 and 0.986).  Asserted:
     within 12 % for both, downhill below 2 %.  A dropped 1/4, a sign error in the
     friction or a wrong time parametrization moves them by factors."""
-    from pyworkflow.action import path_action
+    from pyworkflow.path.action import path_action
 
     st, su = small_path["state"], small_path["setup"]
     a = path_action(su.flow, st.mass, st.momentum, st.saddle_index)

@@ -2,7 +2,7 @@
 steady states III and IV, the path III -> IV, with real LAMMPS.
 
 References, each independent of the code under test:
-* the forcing: eq. (17) in numpy (:func:`pyworkflow.shear.potential`, written apart
+* the forcing: eq. (17) in numpy (:func:`pyworkflow.physics.shear.potential`, written apart
   from the C++ of fix shear/forcing) for F^ext = -m grad(phi), sum m phi and mu += phi;
 * momentum: the pair forces are antisymmetric and the remap columns sum to 1 (B) and 0
   (Q), so the total momentum rate of an image is exactly s * sum_k F^ext_k;
@@ -18,11 +18,12 @@ import os
 import numpy as np
 import pytest
 
-from pyworkflow import driver, endpoints, pathfile
-from pyworkflow import scene as S
-from pyworkflow import shear as SH
-from pyworkflow.engine import FixedEngine, pair_settings
-from pyworkflow.remap import Geometry
+from pyworkflow.path import driver, endpoints
+from pyworkflow.io import pathfile
+from pyworkflow.config import scene as S
+from pyworkflow.physics import shear as SH
+from pyworkflow.lammps.engine import FixedEngine, pair_settings
+from pyworkflow.fixedpos.remap import Geometry
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHEAR_SCENE = os.path.join(ROOT, "inputs", "scenes", "shear-2d.toml")
@@ -148,7 +149,7 @@ def test_IV_is_a_stationary_droplet_where_the_flow_vanishes(shear_path):
     """IV: a droplet (density reaching rho_l) centred at (X/2, Y/2) within a quarter
     spacing, stationary to the floor of the fixed-position flow (residual < 3e-3 of the
     initial rate, as endpoint B of the no-shear scenes)."""
-    from pyworkflow.shapes import image_shape
+    from pyworkflow.physics.shapes import image_shape
 
     st, sc, su = shear_path["state"], shear_path["scene"], shear_path["setup"]
     shape = image_shape(su.geometry, st.mass[-1], 0.5 * (sc.fluid.rho_v + sc.fluid.rho_l))
@@ -210,7 +211,7 @@ def test_step_energies_include_the_forcing(shear_path):
     image from each block's forces, PathString._energies_block) is the file's H of the
     same state: F_h + sum m phi + sum |P|^2/2m, the forcing energy of every image
     included (1e-12; numpy's kinetic energy here)."""
-    from pyworkflow.string import PathString
+    from pyworkflow.path.pathstring import PathString
 
     sc, su = shear_path["scene"], shear_path["setup"]
     back = pathfile.read(shear_path["file"])
@@ -277,7 +278,7 @@ def test_report_of_a_shear_path(shear_path, tmp_path):
     usual three figures, for a shear path file."""
     import matplotlib.image as mpimg
 
-    from pyworkflow.report import report
+    from pyworkflow.report.figures import report
 
     files = report(shear_path["file"], str(tmp_path))
     names = sorted(os.path.basename(f) for f in files)

@@ -1,4 +1,4 @@
-"""pyworkflow.stabilize: the lattice symbol of the mass Hessian of F_h (+ the pair
+"""pyworkflow.physics.stabilize: the lattice symbol of the mass Hessian of F_h (+ the pair
 style's penalty) against LAMMPS, and the "auto" penalty it gives.
 
 The symbol S_h(k) = f'' w^2 + 2 (p/rho^2) w (1 - w) + kappa |g|^2 + eps (1 - w)^2 (per
@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from conftest import tiny_scene
-from pyworkflow import stabilize
-from pyworkflow.kernel import Kernel
-from pyworkflow.lmpsession import PairSettings, ParticleSystem, square_lattice
+from pyworkflow.physics import stabilize
+from pyworkflow.physics.kernel import Kernel
+from pyworkflow.lammps.session import PairSettings, ParticleSystem, square_lattice
 
 L, H_SP, SIGMA, RHO = 10.0, 0.5, 0.6, 2.0  # rho = 2: inside the spinodal, p < 0
 A, RV, RL, KAPPA = 0.5, 1.0, 3.0, 1.0

@@ -1,4 +1,4 @@
-"""Steppers (pyworkflow.stepper): Anderson acceleration against the facts it must obey
+"""Steppers (pyworkflow.path.stepper): Anderson acceleration against the facts it must obey
 (on a linear map it is GMRES: exact in at most n + 1 steps), and on the string of a
 tiny scene: the same converged path as the explicit step in fewer iterations, mass
 conserved, and --resume bit for bit with the stepper's history in the checkpoint."""
@@ -8,8 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow import driver, pathfile
-from pyworkflow.stepper import Anderson, Explicit, make_stepper
+from pyworkflow.path import driver
+from pyworkflow.io import pathfile
+from pyworkflow.path.stepper import Anderson, Explicit, make_stepper
 
 from conftest import tiny_scene
 
@@ -130,8 +131,8 @@ def test_accelerated_endpoint_relaxation_reaches_the_explicit_droplet():
     most a third of the iterations (measured 44 vs 333).  Every kept accelerated step
     lowered H; a subcritical droplet still dissolves with it
     (test_reliability_blowup.py::test_dissolved_droplet_is_exit_1[anderson])."""
-    from pyworkflow import endpoints
-    from pyworkflow.stepper import relax_kind_of
+    from pyworkflow.path import endpoints
+    from pyworkflow.path.stepper import relax_kind_of
 
     sc = tiny_scene(relax_stepper='"anderson"')
     assert relax_kind_of(sc) == "anderson"

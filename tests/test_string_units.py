@@ -1,4 +1,4 @@
-"""The pieces of the string method (pyworkflow.string) as units, against references
+"""The pieces of the string method (pyworkflow.path.pathstring) as units, against references
 written here: the metric, reparametrization to equal arc length (linear and cubic),
 mass conservation, the climbing image kept in place, the upwind and centred tangents;
 then every method option of [path] run to convergence on the tiny scene of conftest.py.
@@ -15,13 +15,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow import driver, saddle
-from pyworkflow.flow import Flow
-from pyworkflow.kernel import Kernel
-from pyworkflow.lattice import square_lattice
-from pyworkflow.remap import Geometry
-from pyworkflow.scene import PathSettings
-from pyworkflow.string import PathString
+from pyworkflow.path import driver, saddle
+from pyworkflow.fixedpos.flow import Flow
+from pyworkflow.physics.kernel import Kernel
+from pyworkflow.physics.lattice import square_lattice
+from pyworkflow.fixedpos.remap import Geometry
+from pyworkflow.config.scene import PathSettings
+from pyworkflow.path.pathstring import PathString
 
 from conftest import tiny_scene
 

@@ -1,4 +1,4 @@
-"""The automatic pseudo-time step (path.dt = "auto", pyworkflow.timestep) against what
+"""The automatic pseudo-time step (path.dt = "auto", pyworkflow.fixedpos.timestep) against what
 it claims: the explicit flow is stable below the limit it reports and unstable above.
 
 * fast modes: explicit steps of the linearized flow, x_{n+1} = x_n + dt J x_n (J v by
@@ -20,8 +20,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pyworkflow import driver, endpoints, pathfile, timestep
-from pyworkflow import scene as S
+from pyworkflow.path import driver, endpoints
+from pyworkflow.io import pathfile
+from pyworkflow.fixedpos import timestep
+from pyworkflow.config import scene as S
 
 from conftest import TINY_SCENE
 
@@ -38,7 +40,7 @@ def tiny():
 
 
 def test_wave_limit_closed_form():
-    sc = S.load(driver.__file__.replace("pyworkflow/driver.py", "inputs/scenes/shear-2d.toml"))
+    sc = S.load(driver.__file__.replace("pyworkflow/path/driver.py", "inputs/scenes/shear-2d.toml"))
     fl = sc.fluid
     assert fl.eta == (1.0, 1.0) and fl.rho_l == 3.0 and fl.rho_v == 1.0 and fl.A == 0.5
     expected = 2 * 1.0 / (3.0**2 * (2 * 0.5 * (3.0 - 1.0) ** 2))  # vapor: 2/(1 * 4) = 0.5

@@ -74,14 +74,14 @@ import time
 import numpy as np
 import pytest
 
-from pyworkflow.validation import (  # noqa: F401  (helpers shared with analysis/)
+from pyworkflow.testing.reference import (  # noqa: F401  (helpers shared with analysis/)
     DOUBLEWELL, KAPPA, KAPPA_VDW, SIGMA, SPACING, VDW, VDW_GUESS, FreeEnergy, add_nve,
     ch_equilibrium, continuum_droplet, continuum_slab, droplet_jump, gamma_continuum,
     kappa_eff, kernel_hat, kernel_m2, lattice_masses_from_grid, relax_particles,
     sample_structure_factor, slab_tension, structure_factor_continuum, structure_factor_rpa)
 
 
-# 1. structure factor (helpers: pyworkflow.validation)
+# 1. structure factor (helpers: pyworkflow.testing.reference)
 
 
 def test_structure_factor_of_vapor_matches_discrete_gaussian_theory():
@@ -151,7 +151,7 @@ def test_structure_factor_of_vapor_matches_discrete_gaussian_theory():
 
 
 
-# 2. Laplace law (helpers: pyworkflow.validation)
+# 2. Laplace law (helpers: pyworkflow.testing.reference)
 
 
 @pytest.fixture(scope="module")

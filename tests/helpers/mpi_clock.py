@@ -11,7 +11,7 @@ import time
 
 faulthandler.dump_traceback_later(100, exit=True)  # a deadlock shows its stacks
 
-from pyworkflow import parallel  # noqa: E402
+from pyworkflow.runtime import parallel# noqa: E402
 from pyworkflow.cli import main  # noqa: E402
 
 if parallel.world().rank == 1:

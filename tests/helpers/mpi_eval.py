@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from pyworkflow.lmpsession import PairSettings, ParticleSystem
+from pyworkflow.lammps.session import PairSettings, ParticleSystem
 
 
 def main(inp, out):

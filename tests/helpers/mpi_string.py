@@ -4,7 +4,7 @@ Usage: [mpirun -np N] python mpi_string.py OUT.npz ITERS [KEY=VALUE ...]
 KEY=VALUE: [path] keys of the tiny scene (TOML literals, e.g. reparam='"cubic"').  The
 string is the linear one between the unrelaxed endpoints with its interior images
 pushed towards A (uneven spacing, so that the first reparametrizations take images
-from beyond their neighbours), iterated by pyworkflow.driver.advance with the scene's
+from beyond their neighbours), iterated by pyworkflow.path.driver.advance with the scene's
 stepper; halfway the stepper's state is written as a checkpoint would and read back
 into a fresh stepper.  Rank 0 writes M, P, the residuals and the saddle indices to
 OUT.npz.
@@ -20,8 +20,9 @@ sys.path.insert(0, __file__.rsplit("/", 1)[0] + "/..")
 
 from conftest import tiny_scene  # noqa: E402
 
-from pyworkflow import driver, endpoints, parallel  # noqa: E402
-from pyworkflow.string import PathString, linear_string  # noqa: E402
+from pyworkflow.path import driver, endpoints
+from pyworkflow.runtime import parallel# noqa: E402
+from pyworkflow.path.pathstring import PathString, linear_string  # noqa: E402
 
 
 def main(out, iters, keys):

@@ -1,0 +1,1 @@
+"""Scene files: the schema, loading, checks, and the resource estimate."""

@@ -1,0 +1,1 @@
+"""The continuum reference: the string method on the continuum free energy."""

@@ -1,0 +1,1 @@
+"""Particle dynamics runs and time-averaged fields from trajectories."""

@@ -1,0 +1,1 @@
+"""Files: the path file (HDF5) and provenance stamps."""

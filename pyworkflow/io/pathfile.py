@@ -1,0 +1,223 @@
+"""The path file (HDF5, DESIGN.md §6) and checkpoints.
+
+Layout (K images, N particles, d dimensions, I iterations):
+
+* attributes: ``barrier`` (H at the transition state minus H at endpoint A, energy),
+  ``converged`` (bool), ``scene`` (the TOML text), and also ``iteration``,
+  ``saddle_index``, ``residual`` (relative normal residual), ``residual_ref``,
+  ``residual_A``, ``residual_B`` (endpoint residuals), ``method``, ``climbing``
+  (whether the climbing image is on), ``version``, ``phase`` ("relaxed", "string" or
+  "final"), and the provenance attributes of :mod:`pyworkflow.io.provenance`
+  (``pyworkflow_version``, ``git_revision``, ``git_dirty``, ``lammps_version``,
+  ``numpy_version``, ``scipy_version``, ``h5py_version``, ``mpi4py_version``,
+  ``python_version``, ``platform``, ``command_line``, ``scene_sha256``, ``seeds``,
+  ``created``);
+* ``images/energy`` H, ``images/free_energy`` F_h, ``images/external`` the forcing
+  energy sum m phi of ``fix shear/forcing`` (shear scenes; zeros otherwise),
+  ``images/kinetic`` sum P^2/2m (energy), H = F_h + external + kinetic;
+  ``images/vmax`` max |v_I| on the quadrature grid (length/time): (K,);
+* ``images/mass`` (K, N) mass; ``images/momentum`` (K, N, d) mass*length/time;
+* ``particles/positions`` (N, d) length;
+* ``history/residual``, ``history/barrier``, ``history/wall_time`` (s): (I,).
+
+A checkpoint is the same file with ``converged = False``; ``--resume`` reads it back
+(:func:`read_checked`: one-line errors for a missing, truncated or foreign file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import os
+from dataclasses import dataclass, field
+
+import h5py
+import numpy as np
+
+from pyworkflow import __version__
+from pyworkflow.io import provenance
+from pyworkflow.errors import PathFileError
+
+
+@dataclass
+class PathState:
+    mass: np.ndarray  # (K, N)
+    momentum: np.ndarray  # (K, N, d)
+    positions: np.ndarray  # (N, d)
+    energy: np.ndarray = None
+    free_energy: np.ndarray = None
+    external: np.ndarray = None  # (K,) forcing energy sum m phi (zeros without [shear])
+    kinetic: np.ndarray = None
+    vmax: np.ndarray = None
+    iteration: int = 0
+    converged: bool = False
+    barrier: float = float("nan")
+    residual: float = float("nan")
+    residual_ref: float = float("nan")
+    saddle_index: int = -1
+    residual_A: float = float("nan")
+    residual_B: float = float("nan")
+    method: str = ""
+    climbing: bool = False
+    scene: str = ""
+    history: dict = field(default_factory=lambda: {"residual": [], "barrier": [], "wall_time": []})
+    stepper: dict | None = None  # group "stepper": the history of an accelerated stepper
+    # (pyworkflow.path.stepper.Anderson.state), so that --resume continues bit for bit
+    step_scale: float = 1.0  # attribute "step_scale": the factor the driver applied to
+    # path.dt and path.relax_dt (1, or 1/4^k after k unstable endpoint relaxations)
+    dt: float = float("nan")  # attribute "dt": the step the string iterated with (path.dt,
+    # or the step "auto" found, times step_scale)
+    climb_image: int = -1  # attribute "climb_image": k*, the transition-state image of
+    # the last iteration's update (-1: none yet); it keeps its place against a rival
+    # within 1e-3 of the barrier (pyworkflow.path.pathstring), so --resume needs it
+    stabilize: float = float("nan")  # attribute "stabilize": eps of the pair style's
+    # grid-scale mass penalty the run used (raised from "auto" if B's minimization ran away)
+    phase: str = ""  # attribute "phase": "relaxed" (endpoints relaxed, string not iterated
+    # yet), "string" (a checkpoint of the iteration), "final" (the result); see read_checked
+
+
+def write(path, st: PathState):
+    """Write atomically (temporary file, then rename): a crash never leaves half a file,
+    and a failed write (full disk, interrupt) removes its temporary file."""
+    tmp = f"{path}.tmp"
+    try:
+        _write_file(tmp, st)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+@functools.lru_cache(maxsize=8)
+def pair_style_of(scene_text: str, stabilize: float = float("nan")) -> str:
+    """The ``pair_style`` line the path's engine ran with (attribute ``pair_style``:
+    F_h of any image is that style's energy at the file's masses and positions);
+    ``stabilize``: the penalty eps actually used, if known."""
+    import dataclasses
+    import math
+
+    from pyworkflow.lammps.engine import pair_settings
+    from pyworkflow.config.scene import parse
+
+    pair = pair_settings(parse(scene_text))
+    if math.isfinite(stabilize):
+        pair = dataclasses.replace(pair, stabilize=stabilize)
+    return pair.command()
+
+
+def _write_file(tmp, st: PathState):
+    with h5py.File(tmp, "w") as f:
+        f.attrs["barrier"] = st.barrier
+        f.attrs["converged"] = bool(st.converged)
+        f.attrs["scene"] = st.scene
+        for k in ("iteration", "saddle_index"):
+            f.attrs[k] = int(getattr(st, k))
+        for k in ("residual", "residual_ref", "residual_A", "residual_B"):
+            f.attrs[k] = float(getattr(st, k))
+        f.attrs["method"] = st.method
+        f.attrs["climbing"] = bool(st.climbing)
+        f.attrs["step_scale"] = float(st.step_scale)
+        f.attrs["dt"] = float(st.dt)
+        f.attrs["climb_image"] = int(st.climb_image)
+        f.attrs["version"] = __version__
+        if st.phase:
+            f.attrs["phase"] = st.phase
+        provenance.stamp(f.attrs, st.scene)
+        f.attrs["stabilize"] = float(st.stabilize)
+        if st.scene:
+            f.attrs["pair_style"] = pair_style_of(st.scene, float(st.stabilize))
+        g = f.create_group("images")
+        if st.external is None:
+            st.external = np.zeros(len(st.mass))
+        for k in ("energy", "free_energy", "external", "kinetic", "vmax"):
+            g[k] = np.asarray(getattr(st, k), dtype=float)
+        g["mass"] = st.mass
+        g["momentum"] = st.momentum
+        f.create_group("particles")["positions"] = st.positions
+        h = f.create_group("history")
+        for k in ("residual", "barrier", "wall_time"):
+            h[k] = np.asarray(st.history[k], dtype=float)
+        if st.stepper is not None:
+            sg = f.create_group("stepper")
+            for k, v in st.stepper.items():
+                if isinstance(v, np.ndarray):
+                    sg[k] = v
+                else:
+                    sg.attrs[k] = v
+
+
+def read(path) -> PathState:
+    with h5py.File(path, "r") as f:
+        a = f.attrs
+        g = f["images"]
+        st = PathState(
+            mass=g["mass"][...],
+            momentum=g["momentum"][...],
+            positions=f["particles/positions"][...],
+            energy=g["energy"][...],
+            free_energy=g["free_energy"][...],
+            external=g["external"][...] if "external" in g else np.zeros(len(g["mass"])),
+            kinetic=g["kinetic"][...],
+            vmax=g["vmax"][...],
+            iteration=int(a.get("iteration", 0)),
+            converged=bool(a["converged"]),
+            barrier=float(a["barrier"]),
+            residual=float(a.get("residual", np.nan)),
+            residual_ref=float(a.get("residual_ref", np.nan)),
+            saddle_index=int(a.get("saddle_index", -1)),
+            residual_A=float(a.get("residual_A", np.nan)),
+            residual_B=float(a.get("residual_B", np.nan)),
+            method=str(a.get("method", "")),
+            climbing=bool(a.get("climbing", False)),
+            step_scale=float(a.get("step_scale", 1.0)),
+            dt=float(a.get("dt", np.nan)),
+            climb_image=int(a.get("climb_image", -1)),
+            stabilize=float(a.get("stabilize", np.nan)),
+            scene=str(a["scene"]),
+            history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
+            stepper=({**{k: f["stepper"][k][...] for k in f["stepper"]}, **dict(f["stepper"].attrs)}
+                     if "stepper" in f else None),
+        )
+    return st
+
+
+def is_path_file(path) -> bool:
+    """True when ``path`` is an HDF5 file with the path-file layout (or a checkpoint)."""
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            return "scene" in f.attrs and "images" in f
+    except (OSError, ValueError):
+        return False
+
+
+def read_checked(path) -> PathState:
+    """:func:`read` with one-line errors: a missing, unreadable, truncated or foreign
+    file raises :class:`pyworkflow.errors.PathFileError` (a UserError).  The returned
+    state also carries the ``phase`` attribute ("" for files older than it)."""
+    p = os.fspath(path)
+    if not os.path.exists(p):
+        raise PathFileError(f"path file not found: {p}")
+    if os.path.isdir(p):
+        raise PathFileError(f"{p} is a directory, not a path file")
+    try:
+        ok = h5py.is_hdf5(p)
+    except OSError as e:
+        raise PathFileError(f"cannot read {p}: {e.strerror or e}") from None
+    if not ok:
+        raise PathFileError(f"{p} is not an HDF5 path file (truncated, or not written by "
+                            f"pyworkflow)")
+    try:
+        st = read(p)
+        with h5py.File(p, "r") as f:
+            st.phase = str(f.attrs.get("phase", ""))
+    except (OSError, KeyError, ValueError, TypeError) as e:
+        raise PathFileError(f"{p} is not a readable path file (truncated, or not written by "
+                            f"pyworkflow): {type(e).__name__}: {e}") from None
+    K = len(st.mass)
+    if st.mass.ndim != 2 or st.momentum.shape[:2] != st.mass.shape or K < 2:
+        raise PathFileError(f"{p}: images/mass {st.mass.shape} and images/momentum "
+                            f"{st.momentum.shape} do not form a path")
+    return st

@@ -1,0 +1,1 @@
+"""Run-time support: MPI context, signals, progress, the compiled helper library."""

@@ -1,0 +1,45 @@
+"""SIGINT (Ctrl-C) and SIGTERM (a batch system's time limit) as a request to stop.
+
+:class:`SignalGuard` replaces both handlers for the duration of a ``with`` block.
+While ``guard.defer`` is true a signal only sets ``guard.received``: the computation
+looks at it at a safe point (after a string iteration, after a dynamics chunk), writes
+its checkpoint and raises :class:`pyworkflow.errors.Interrupted`.  While ``defer`` is
+false (set-up, endpoint relaxation: nothing can be saved half-way) the handler raises
+``Interrupted`` at once.  A second signal always raises at once, so a user who presses
+Ctrl-C twice is never kept waiting.  Outside the main thread (where Python cannot
+install handlers) the guard does nothing.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+from pyworkflow.errors import Interrupted
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class SignalGuard:
+    def __init__(self, defer: bool = False):
+        self.defer = defer
+        self.received: int | None = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        first = self.received is None
+        self.received = signum
+        if not (self.defer and first):
+            raise Interrupted(signum)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in SIGNALS:
+                self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old = {}
+        return False
