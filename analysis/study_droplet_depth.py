@@ -14,7 +14,7 @@ error in the tension would explain it.  This study measures, per refinement leve
    path's free energy: a periodic slab (two flat interfaces; normal along a lattice axis,
    0 deg, box 6 x 32, and along the diagonal, 45 deg, box 32 x 32), masses from the tanh
    profile, then F_h + penalty minimized over the masses at fixed total mass
-   (:func:`pyworkflow.endpoints.minimize`, as endpoint B).  For the double well the
+   (:func:`pyworkflow.path.endpoints.minimize`, as endpoint B).  For the double well the
    coexisting bulk phases have f = 0, mu = 0, p = 0 in the discrete model too (uniform
    masses: rho_i = c m_i / V_i, so its bulk free energy density is f(c rho)/c, which
    vanishes at rho = rho_v/c, rho_l/c), so gamma_h = F_slab / (interface length)
@@ -62,13 +62,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pyworkflow import continuum as C  # noqa: E402
-from pyworkflow import driver  # noqa: E402
-from pyworkflow import endpoints as E  # noqa: E402
-from pyworkflow import engine as EN  # noqa: E402
-from pyworkflow import refine as R  # noqa: E402
-from pyworkflow import scene as S  # noqa: E402
-from pyworkflow.kernel import Kernel  # noqa: E402
+from pyworkflow.continuum import solver as C  # noqa: E402
+from pyworkflow.path import driver  # noqa: E402
+from pyworkflow.path import endpoints as E  # noqa: E402
+from pyworkflow.lammps import engine as EN  # noqa: E402
+from pyworkflow.path import refine as R  # noqa: E402
+from pyworkflow.config import scene as S  # noqa: E402
+from pyworkflow.physics.kernel import Kernel  # noqa: E402
 
 OUT = ROOT / "analysis" / "out"
 SCENES = ROOT / "inputs" / "scenes"

@@ -1,4 +1,4 @@
-"""Richardson extrapolation over particle resolutions (pyworkflow.refine): the
+"""Richardson extrapolation over particle resolutions (pyworkflow.path.refine): the
 extrapolation formulas on synthetic data, the refined scenes (sigma/h, rc/h fixed,
 numeric steps scaled by h^2, boxes that must fit), the scene writer, the extrapolation
 of the droplet's depth H_B - H_A and of the reverse barrier H_TS - H_B (the same
@@ -17,8 +17,8 @@ import re
 import numpy as np
 import pytest
 
-from pyworkflow import refine as R
-from pyworkflow import scene as S
+from pyworkflow.path import refine as R
+from pyworkflow.config import scene as S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = sorted(glob.glob(os.path.join(ROOT, "inputs", "scenes", "*.toml")))
@@ -82,7 +82,7 @@ def test_level_scene_keeps_ratios_and_scales_steps():
 
 def _richardson_by_hand(h, B, p):
     """B(h) = B0 + c h^p through the two finest levels, solved for B0 (written out here,
-    independent of pyworkflow.refine)."""
+    independent of pyworkflow.path.refine)."""
     (h1, h2), (b1, b2) = h[-2:], B[-2:]
     c = (b1 - b2) / (h1**p - h2**p)
     return b2 - c * h2**p
@@ -158,7 +158,7 @@ def test_continuum_depth_is_the_difference_of_its_own_endpoints():
     the droplet and the nucleus as int f(rho) + kappa/2 |grad rho|^2 with the spectral
     gradient (the solver uses the form -rho Lap rho/2); agreement to 1e-9 relative
     (measured 5e-15 on this 40 x 40 grid)."""
-    from pyworkflow import continuum as C
+    from pyworkflow.continuum import solver as C
     from tests.conftest import tiny_scene
 
     sc = tiny_scene()
