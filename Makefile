@@ -3,7 +3,7 @@ PY      ?= python3
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 DEPS    := "lammps[mpi]==2025.7.22.4.0" mpich mpi4py numpy scipy h5py matplotlib tqdm threadpoolctl \
-           pytest hypothesis mpmath MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja
+           pytest pytest-xdist hypothesis mpmath MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja
 STAMP   := $(VENV)/.deps-stamp
 SOURCES := $(wildcard lammps_plugin/*.cpp lammps_plugin/*.h lammps_plugin/CMakeLists.txt \
            pyworkflow/*.py pyworkflow/*/*.py) pyproject.toml
@@ -35,9 +35,10 @@ run: install
 demo-lmp: install
 	mkdir -p $(OUT) && cd $(OUT) && $(abspath $(VENV))/bin/lmp -in $(abspath inputs/in.droplet2d) -log none
 
-# The test suite (what CI runs).
+# The test suite (what CI runs), on both cores (pytest-xdist; TESTJOBS=1 runs it serially).
+TESTJOBS ?= 2
 test: install
-	$(VENV)/bin/pytest -q tests
+	$(VENV)/bin/pytest -q -n $(TESTJOBS) tests
 
 # Benchmarks (analysis/PERF.md); BENCH=--scenes adds every scene's converged run (~15 min).
 bench: install

@@ -74,7 +74,8 @@ def static() -> dict:
     """Versions and revision (computed once)."""
     from pyworkflow import __version__
 
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    # the folder that holds pyworkflow/ (the checkout, or site-packages)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     rev, dirty = _git(root)
     try:
         import lammps
