@@ -540,11 +540,45 @@ def _check_endpoints(su: Setup, sc: Scene, e):
 
 
 def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=None):
-    pa = sc.path
+    """Set-up or resume (:func:`_start`), the string iteration with its restarts at a
+    smaller step (:func:`_iterate`), the final state (:func:`_finish`)."""
     guard = SignalGuard() if guard is None else guard  # (not entered: no handlers)
     ctx = {} if ctx is None else ctx
+    run = _start(su, sc, out, resume, quiet, guard, ctx)
+    if isinstance(run, pathfile.PathState):  # resumed a converged file: nothing to do
+        return run
+    guard.defer = True
+    loop, sc = _iterate(su, run, out, quiet, max_iter, guard, ctx)
+    return _finish(su, sc, loop, run, out)
+
+
+@dataclass
+class _Run:
+    """Where the string iteration starts: the string (M, P), the history, the endpoint
+    residuals, the residual scale, the iteration, the climbing state, the last good
+    state written (None: none yet), the step factor f of path.dt, the scene (path.dt a
+    number), the checkpoint resumed from (or None) and the clock's origin."""
+
+    M: np.ndarray
+    P: np.ndarray
+    hist: dict
+    ends: dict
+    ref: float | None
+    it0: int
+    climbing: bool
+    climb_prev: int | None
+    good: object
+    f: float
+    sc: Scene
+    old: object
+    t0: float
+
+
+def _start(su: Setup, sc: Scene, out, resume, quiet, guard, ctx):
+    """A fresh run (step estimate, endpoint relaxation, the initial string) or the state
+    of a checkpoint (``--resume``); a converged checkpoint is returned as it is."""
+    pa = sc.path
     t0 = time.perf_counter()
-    hist = {"residual": [], "barrier": [], "wall_time": []}
     if resume and not os.path.exists(out):
         _warn(f"--resume: no checkpoint {out} yet; starting from the beginning")
         resume = False
@@ -559,13 +593,6 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
         if old.converged:
             _say(f"{out} is already a converged path (iteration {old.iteration}); nothing to do", quiet)
             return old
-        M, P = old.mass, old.momentum
-        hist = {k: list(v) for k, v in old.history.items()}
-        ends = {"A": old.residual_A, "B": old.residual_B}
-        ref = old.residual_ref if np.isfinite(old.residual_ref) else None
-        it0 = old.iteration
-        climbing = old.climbing
-        climb_prev = None if old.climb_image < 0 else old.climb_image
         if np.isfinite(old.stabilize):
             su.engine.set_stabilize(old.stabilize)  # as the endpoint minimization left it
         f = old.step_scale  # the step the run was started with (automatic reduction)
@@ -573,130 +600,113 @@ def _run(su: Setup, sc: Scene, out, resume, quiet, max_iter, guard=None, ctx=Non
             from dataclasses import replace  # (no attribute "dt"): their default, 0.05
 
             sc = replace(sc, path=replace(sc.path, dt=old.dt / f if np.isfinite(old.dt) else 0.05))
+        hist = {k: list(v) for k, v in old.history.items()}
         t0 -= hist["wall_time"][-1] if hist["wall_time"] else 0.0
-        good = old
-        _say(f"resuming {out} at iteration {it0}" + (" (endpoints relaxed)" if it0 == 0 else ""), quiet)
-    if sc.path.dt == "auto":  # a fresh run
-        ctx["phase"] = "estimate of the stable step"
+        _say(f"resuming {out} at iteration {old.iteration}" + (" (endpoints relaxed)" if old.iteration == 0 else ""), quiet)
+        return _Run(old.mass, old.momentum, hist, {"A": old.residual_A, "B": old.residual_B},
+                    old.residual_ref if np.isfinite(old.residual_ref) else None, old.iteration,
+                    old.climbing, None if old.climb_image < 0 else old.climb_image, old, f, sc,
+                    old, t0)
+    ctx["phase"] = "estimate of the stable step"
+    if sc.path.dt == "auto":
         sc = resolve_dt(su, sc, quiet=False)
-    if not resume:
-        ctx["phase"] = "endpoint relaxation"
-        e = relax_endpoints(su, quiet, sc)
-        f = e.pop("step_scale")
-        guard.defer = True
-        _check_endpoints(su, scaled_scene(sc, f), e)
-        M, P = linear_string(e["A"]["m"], e["A"]["P"], e["B"]["m"], e["B"]["P"], pa.images)
-        ends = {"A": e["A"]["info"]["residual"], "B": e["B"]["info"]["residual"]}
-        ref = None
-        it0 = 0
-        climbing = False
-        climb_prev = None
-        good = None
+    ctx["phase"] = "endpoint relaxation"
+    e = relax_endpoints(su, quiet, sc)
+    f = e.pop("step_scale")
     guard.defer = True
-    base_sc = sc
-    relaxed_good = good is None  # a fresh run: the string may restart at a smaller step
+    _check_endpoints(su, scaled_scene(sc, f), e)
+    M, P = linear_string(e["A"]["m"], e["A"]["P"], e["B"]["m"], e["B"]["P"], pa.images)
+    ends = {"A": e["A"]["info"]["residual"], "B": e["B"]["info"]["residual"]}
+    hist = {"residual": [], "barrier": [], "wall_time": []}
+    return _Run(M, P, hist, ends, None, 0, False, None, None, f, sc, None, t0)
+
+
+def _iterate(su: Setup, run: _Run, out, quiet, max_iter, guard, ctx):
+    """The string iteration (:class:`pyworkflow.path.loop.StringLoop` with its observers);
+    a blow-up of a fresh run's string restarts it from the relaxed endpoints at a quarter
+    of the step (the string's explicit limit ~ spacing^2/eta can lie below path.dt), up
+    to :data:`STEP_RETRIES` times.  Returns (the loop, the scene at the step used)."""
+    relaxed_good = run.good is None  # a fresh run: the string may restart at a smaller step
     while True:
-        sc = scaled_scene(base_sc, f)  # path.dt as the relaxation (or a restart) found it stable
-        pa = sc.path
-        ctx["phase"] = "string iteration"
-        fend = su.flow.forces(M[[0, -1]], P[[0, -1]])
-        FA, FB = fend.free_energy
-        PhiA, PhiB = (None, None) if fend.external is None else fend.external
-        st = PathString(su.flow, M, P, pa, FA, FB, PhiA, PhiB)
-        st.iteration = it0
-        st.climbing = climbing
-        st.climb_prev = climb_prev
-        if good is None:  # checkpoint of the relaxed endpoints and the initial string
-            good = _state(su, sc, st, _evaluated(st, np.nan, False), hist, ends, False, np.nan,
-                          step_scale=f)
-            good.phase = "relaxed"
-            _write(out, good)
-            ctx["checkpoint"] = True
-        stepper = make_path_stepper(su, sc, st)
-        if resume:
-            stepper.restore(old.stepper)
-        total = pa.max_iter if max_iter is None else max_iter
-        best = min(hist["residual"]) if hist["residual"] else np.inf
-        converged = False
-        step = None
-        last_ck = time.monotonic()
-        sig = None
-        bar = _bar(total, f"path {sc.name}", quiet)
-        if bar is not None:
-            bar.update(min(it0, total))
+        sc = scaled_scene(run.sc, run.f)  # path.dt as the relaxation (or a restart) found it stable
         try:
-            while st.iteration < total:
-                if sig is not None:  # agreed at the end of the last iteration, checkpoint written
-                    ctx["message"] = (f"interrupted by {errors.signame(sig)} at iteration "
-                                      f"{st.iteration}: checkpoint written to {out}; continue with --resume")
-                    raise Interrupted(sig, ctx["message"])
-                if (pa.climb and not st.climbing and st.iteration >= pa.climb_after and hist["residual"]
-                        and hist["residual"][-1] < pa.climb_below):
-                    st.climbing = True
-                    best = np.inf  # the iteration map changes: the residual may jump up
-                step, x_prev = advance(st, stepper)
-                if ref is None:
-                    ref = step.residual if step.residual > 0 else 1.0
-                rel = step.residual / ref
-                lo, hi = st.own  # (the string may be in blocks: each process checks its own)
-                nonpositive = st.ctx.any(bool(np.any(st.M[lo:hi] <= 0)))
-                bad = (not np.isfinite(rel)) or nonpositive or rel > pa.blowup_factor * min(best, 1.0)
-                if bad:
-                    _restore(x_prev, st)
-                    _write(out, good)
-                    raise PathDiverged(
-                        f"string iteration {st.iteration} blew up (relative residual {rel:.3e}, "
-                        f"smallest mass {np.min(st.M):.3e}): lower path.dt = {pa.dt}; "
-                        f"last good state (iteration {good.iteration}) kept in {out}")
-                best = min(best, rel)
-                barrier = float(step.H[step.saddle] - step.H[0])
-                hist["residual"].append(rel)
-                hist["barrier"].append(barrier)
-                hist["wall_time"].append(time.perf_counter() - t0)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix_str(f"res {rel:.2e} barrier {barrier:.5g}")
-                converged = step.climbing or not pa.climb
-                converged = converged and rel < pa.tol
-                if converged:
-                    break
-                # every rank stops, and writes a checkpoint, together
-                sig, due = su.engine.ctx.agree(guard.received,
-                                               time.monotonic() - last_ck >= pa.checkpoint_seconds)
-                if st.iteration % pa.checkpoint_every == 0 or sig is not None or due:
-                    good = _state(su, sc, st, step, hist, ends, False, ref, stepper, step_scale=f)
-                    good.phase = "string"
-                    _write(out, good)
-                    last_ck = time.monotonic()
+            return _iterate_at(su, sc, run, out, quiet, max_iter, guard, ctx), sc
         except PathDiverged as e:
-            # the explicit limit of the string (~ spacing^2 / eta) below path.dt: start the
-            # string again from the (dt-independent) endpoints at a quarter of the step
-            if not (relaxed_good and f > 0.25 ** STEP_RETRIES):
+            if not (relaxed_good and run.f > 0.25 ** STEP_RETRIES):
                 raise
-            f /= 4
+            run.f /= 4
             if _root():
                 _warn(f"{e}; restarting the string from the relaxed endpoints with path.dt = "
-                      f"{scaled_scene(base_sc, f).path.dt:.4g} (x {f:g}; set a smaller path.dt in "
-                      f"the scene to skip this)")
-            hist = {k: [] for k in hist}
-            good = None
-            continue
-        finally:
-            if bar is not None:
-                bar.close()
-        break
-    # final energies of the state as it is now (after the last update)
+                      f"{scaled_scene(run.sc, run.f).path.dt:.4g} (x {run.f:g}; set a smaller "
+                      f"path.dt in the scene to skip this)")
+            run.hist = {k: [] for k in run.hist}
+            run.good = None
+
+
+def _iterate_at(su: Setup, sc: Scene, run: _Run, out, quiet, max_iter, guard, ctx):
+    """One attempt of the string iteration at the scene's step: the string, its stepper,
+    the first checkpoint (of a fresh or restarted run) and the loop to the end."""
+    from pyworkflow.path import loop as L
+
+    pa = sc.path
+    ctx["phase"] = "string iteration"
+    fend = su.flow.forces(run.M[[0, -1]], run.P[[0, -1]])
+    FA, FB = fend.free_energy
+    PhiA, PhiB = (None, None) if fend.external is None else fend.external
+    st = PathString(su.flow, run.M, run.P, pa, FA, FB, PhiA, PhiB)
+    st.iteration, st.climbing, st.climb_prev = run.it0, run.climbing, run.climb_prev
+    if run.good is None:  # checkpoint of the relaxed endpoints and the initial string
+        run.good = _state(su, sc, st, _evaluated(st, np.nan, False), run.hist, run.ends, False,
+                          np.nan, step_scale=run.f)
+        run.good.phase = "relaxed"
+        _write(out, run.good)
+        ctx["checkpoint"] = True
+    stepper = make_path_stepper(su, sc, st)
+    if run.old is not None:
+        stepper.restore(run.old.stepper)
+    total = pa.max_iter if max_iter is None else max_iter
+    loop = L.StringLoop(st, stepper, advance, run.hist, ref=run.ref, t0=run.t0, good=run.good)
+    bar = _bar(total, f"path {sc.name}", quiet)
+    if bar is not None:
+        bar.update(min(run.it0, total))
+
+    def state(lp):
+        return _state(su, sc, lp.st, lp.step, lp.hist, run.ends, False, lp.ref, lp.stepper,
+                      step_scale=run.f)
+
+    loop.attach(L.stop_on_signal(out, ctx), when="before")
+    loop.attach(L.climb_switch(pa), when="before")
+    loop.attach(L.blowup_guard(pa, out, _write, _restore))
+    loop.attach(L.record)
+    loop.attach(L.progress(bar))
+    loop.attach(L.convergence(pa))
+    loop.attach(L.checkpoint(pa, out, su.engine.ctx, guard, state, _write))
+    try:
+        loop.run(total)
+    except PathDiverged:
+        run.ref = loop.ref  # a restart keeps the residual scale of the first attempt
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    return loop
+
+
+def _finish(su: Setup, sc: Scene, loop, run: _Run, out):
+    """The final state (energies after the last update), written; a result that cannot be
+    right (non-finite, a barrier <= 0) is never a converged file."""
+    pa, st, step, converged = sc.path, loop.st, loop.step, loop.converged
     final = _evaluated(st, step.residual if step else np.nan, step.climbing if step else False)
-    res = _state(su, sc, st, final, hist, ends, converged, ref if ref else 1.0,
-                 None if converged else stepper, step_scale=f)
+    res = _state(su, sc, st, final, loop.hist, run.ends, converged, loop.ref if loop.ref else 1.0,
+                 None if converged else loop.stepper, step_scale=run.f)
     res.phase = "final"
     finite = all(np.all(np.isfinite(np.asarray(a, dtype=float)))
                  for a in (res.energy, res.vmax, res.mass, res.momentum))
     if not finite:
-        _write(out, good)
+        _write(out, loop.good)
         raise PathDiverged(f"the string has non-finite energies or velocities after iteration "
                            f"{st.iteration}: lower path.dt = {pa.dt}; last good state "
-                           f"(iteration {good.iteration}) kept in {out}")
+                           f"(iteration {loop.good.iteration}) kept in {out}")
     if converged and not res.barrier > 0:
         # a result that cannot be right is never a converged file
         res.converged = False
