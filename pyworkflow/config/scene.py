@@ -383,9 +383,10 @@ def kernel_lattice_error(dimension, lattice, spacing, sigma, rc, taper=False) ->
 
 def mass_balance_radius(s: "Scene") -> float:
     """Radius of a droplet at rho_l that holds all the mass above rho_v."""
+    from pyworkflow.physics.shapes import mass_balance_radius as radius
+
     fl = s.fluid
-    frac = (fl.rho_mean - fl.rho_v) / (fl.rho_l - fl.rho_v) * s.volume
-    return math.sqrt(frac / math.pi) if s.dimension == 2 else (3 * frac / (4 * math.pi)) ** (1 / 3)
+    return radius(fl.rho_mean, fl.rho_v, fl.rho_l, s.volume, s.dimension)
 
 
 def droplet_window(s: "Scene"):

@@ -63,6 +63,7 @@ import numpy as np
 import scipy.sparse.linalg as sla
 
 from pyworkflow.errors import BlewUp, ContinuumError, NoDroplet, UserError  # noqa: F401
+from pyworkflow.physics.shapes import ball_radius, mass_balance_radius
 
 
 def fft_size(n: int) -> int:
@@ -252,13 +253,7 @@ class Solver:
 
     def mass_balance_radius(self):
         rv, rl = self.model.binodal()
-        frac = (self.rho_mean - rv) / (rl - rv) * self.grid.volume
-        d = self.grid.dim
-        if d == 1:
-            return frac / 2
-        if d == 2:
-            return math.sqrt(frac / math.pi)
-        return (3 * frac / (4 * math.pi)) ** (1 / 3)
+        return mass_balance_radius(self.rho_mean, rv, rl, self.grid.volume, self.grid.dim)
 
     # -- semi-implicit gradient flow ----------------------------------------------
     def si_step(self, rho, dt, extra=None):
@@ -495,12 +490,7 @@ class Solver:
         ``rho`` above the minimum density (length)."""
         rv, rl = self.model.binodal()
         ex = float(self.grid.integrate(rho - rho.min())) / (rl - rv)
-        d = self.grid.dim
-        if d == 1:
-            return ex / 2
-        if d == 2:
-            return math.sqrt(ex / math.pi)
-        return (3 * ex / (4 * math.pi)) ** (1 / 3)
+        return ball_radius(ex, self.grid.dim)
 
 
 # -- closed-form references -------------------------------------------------------

@@ -32,19 +32,16 @@ import numpy as np
 
 from pyworkflow.fixedpos.flow import Flow
 from pyworkflow.errors import RelaxationBrokeDown
+from pyworkflow.config.scene import mass_balance_radius
 from pyworkflow.physics.models import eta_of
 
 
 def droplet_radius(scene) -> float:
     """Radius (length) of a liquid droplet at rho_l in vapor at rho_v with the scene's
     mean density (mass balance; the relaxation adjusts it)."""
-    fl = scene.fluid
     if scene.path.droplet_radius != "auto":
         return float(scene.path.droplet_radius)
-    frac = (fl.rho_mean - fl.rho_v) / (fl.rho_l - fl.rho_v) * scene.volume
-    if scene.dimension == 2:
-        return math.sqrt(frac / math.pi)
-    return (3 * frac / (4 * math.pi)) ** (1 / 3)
+    return mass_balance_radius(scene)
 
 
 def droplet_field(scene, radius=None, centre=None):

@@ -321,9 +321,9 @@ def relax_kind_of(scene) -> str:
     "explicit" for the particle force or a scene with a [shear] table (its endpoints
     are sheared states, not minima of anything).  "anderson" uses the descent safeguard
     of :func:`pyworkflow.path.endpoints.relax`."""
-    kind = getattr(scene.path, "relax_stepper", "auto")
+    kind = scene.path.relax_stepper
     if kind == "auto":
-        chemical = getattr(scene.path, "force", "particle") == "chemical"
+        chemical = scene.path.force == "chemical"
         return "minimize" if chemical and scene.shear is None else "explicit"
     return kind
 

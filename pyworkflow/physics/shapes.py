@@ -54,6 +54,22 @@ class DropletShape:
         return asdict(self)
 
 
+def ball_radius(volume: float, dim: int) -> float:
+    """Radius (length) of the d-dimensional ball of the given volume (area in 2D; in 1D
+    the half-width of a slab of that length)."""
+    if dim == 1:
+        return volume / 2
+    if dim == 2:
+        return math.sqrt(volume / math.pi)
+    return (3 * volume / (4 * math.pi)) ** (1 / 3)
+
+
+def mass_balance_radius(rho_mean, rho_v, rho_l, volume, dim) -> float:
+    """Radius of a sharp droplet at rho_l in vapor at rho_v that holds all the mass of a
+    box of ``volume`` at ``rho_mean`` above rho_v (length)."""
+    return ball_radius((rho_mean - rho_v) / (rho_l - rho_v) * volume, dim)
+
+
 def periodic_mean(coord, weights, length):
     """Circular mean of coordinates on a periodic axis of ``length`` (in [0, length))."""
     a = 2 * np.pi * np.asarray(coord) / length
