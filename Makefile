@@ -38,7 +38,7 @@ demo-lmp: install
 # The test suite (what CI runs), on both cores (pytest-xdist; TESTJOBS=1 runs it serially).
 TESTJOBS ?= 2
 test: install
-	$(VENV)/bin/pytest -q -n $(TESTJOBS) tests
+	$(VENV)/bin/pytest -q -n $(TESTJOBS) --dist loadgroup tests
 
 # Benchmarks (analysis/PERF.md); BENCH=--scenes adds every scene's converged run (~15 min).
 bench: install

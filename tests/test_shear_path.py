@@ -29,6 +29,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHEAR_SCENE = os.path.join(ROOT, "inputs", "scenes", "shear-2d.toml")
 SMALL_SCENE = os.path.join(ROOT, "inputs", "scenes", "droplet-2d-small.toml")
 
+# one worker for the whole module under pytest-xdist (make test: --dist loadgroup), so
+# its module fixture (the sheared path, ~90 s) is computed once, not on every worker
+pytestmark = pytest.mark.xdist_group("shear_path")
+
 
 @pytest.fixture(scope="module")
 def shear_path(tmp_path_factory):

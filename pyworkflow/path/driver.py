@@ -357,7 +357,7 @@ def advance(st: PathString, stepper):
     of this process's block before it, :func:`_pack`, for :func:`_restore`)."""
     lo, hi = st.own  # this process's block of the interior images (all when serial)
     x_prev = _pack(st.M, st.P, lo, hi)
-    if stepper.name == "explicit":
+    if not stepper.combines:
         return st.step(), x_prev
     step = st.step(share=False)  # G(x) on this process's block only
     xn = stepper.next(x_prev, _pack(st.M, st.P, lo, hi), key=(int(st.climbing), int(step.saddle)))

@@ -198,7 +198,7 @@ def relax(flow: Flow, m, P=None, dt=0.05, tol=1e-6, max_iter=20000, patience=500
     stop = "max_iter"
     W = max(1, int(patience))
     best = None  # (|b|, M, P, forces, iteration)
-    accel = stepper is not None and stepper.name != "explicit"
+    accel = stepper is not None and stepper.combines
     guard = None  # (H before, explicit candidate) of an accelerated step under test
     rejected = 0
     for it in range(max_iter + 1):

@@ -38,6 +38,9 @@ class Explicit:
     """X_{k+1} = G(X_k)."""
 
     name = "explicit"
+    # the next iterate is G(x) itself: a caller may let the plain step update the state
+    # in place instead of calling next() (the interface's one capability flag)
+    combines = False
 
     def __init__(self, weights=None):
         pass
@@ -79,6 +82,7 @@ class Anderson:
     """
 
     name = "anderson"
+    combines = True  # the next iterate mixes the history: next() must be called
 
     def __init__(self, weights=None, memory=8, restart_factor=10.0, positive=None, rcond=1e-12,
                  giveup=(20, 50), layout=None, ctx=None, images=None):
