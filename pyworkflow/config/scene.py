@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pyworkflow.errors import SceneError, SceneFileNotFound, UserError  # noqa: F401 (re-exported)
+from pyworkflow.errors import SceneError, SceneFileNotFound  # noqa: F401 (re-exported)
 
 INT_MAX = 2**31 - 1  # LAMMPS reads seeds, thermo and dump intervals as 32-bit integers
 LATTICE_SUM_TOL = 0.05  # largest |kernel sum of a uniform lattice - 1| accepted

@@ -62,7 +62,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as sla
 
-from pyworkflow.errors import BlewUp, ContinuumError, NoDroplet, UserError  # noqa: F401
+from pyworkflow.errors import ContinuumError, NoDroplet  # noqa: F401 (re-exported)
 from pyworkflow.physics.shapes import ball_radius, mass_balance_radius
 
 

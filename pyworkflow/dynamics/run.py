@@ -88,7 +88,7 @@ from pyworkflow.path import endpoints
 from pyworkflow.runtime import progress
 from pyworkflow.io import provenance
 from pyworkflow.lammps.engine import pair_settings, shear_fix_command
-from pyworkflow.errors import BlewUp, DynamicsBlewUp, Interrupted, UserError  # noqa: F401
+from pyworkflow.errors import DynamicsBlewUp, Interrupted, UserError
 from pyworkflow.runtime.interrupt import SignalGuard
 from pyworkflow.lammps.session import ParticleSystem
 from pyworkflow.fixedpos.remap import Geometry

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pyworkflow import errors
 from pyworkflow.path import endpoints
 from pyworkflow.runtime import native, parallel, progress
 from pyworkflow.io import pathfile
@@ -22,7 +21,7 @@ from pyworkflow.config import resources
 from pyworkflow.lammps.engine import FixedEngine, make_engine
 from pyworkflow.fixedpos.flow import Flow
 from pyworkflow.fixedpos.remap import Geometry
-from pyworkflow.errors import BlewUp, Interrupted, PathDiverged, RelaxationBrokeDown, UserError  # noqa: F401
+from pyworkflow.errors import Interrupted, PathDiverged, RelaxationBrokeDown, UserError
 from pyworkflow.runtime.interrupt import SignalGuard
 from pyworkflow.config.scene import Scene, advice, check_path
 from pyworkflow.physics.stabilize import raised_penalty

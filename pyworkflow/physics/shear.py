@@ -139,3 +139,33 @@ def lattice_stokes_profile(scene, positions):
     U = np.zeros_like(F)
     U[1:] = F[1:] / lam[1:]
     return (q + 0.5) * h, np.fft.ifft(U).real
+
+
+def profiles_of_iii(scene, positions, mass, momentum, npoints: int = 400) -> dict:
+    """The x-averaged flow of a sheared state (III) against the Stokes flow of the
+    forcing: ``y`` (npoints heights over the box), ``u_stokes`` (the continuum Stokes
+    profile there, velocity), ``shear_rate`` (F0/(2 eta), 1/time), ``eta``; on a square
+    lattice ``rows`` = (row heights, sum P_x / sum m per row) and in 2D ``lattice`` =
+    (heights, the lattice Stokes profile of the pair friction) with ``lattice_error`` =
+    max |u - u_lattice| / max |u_lattice| (else None)."""
+    from pyworkflow.physics.models import eta_of
+
+    fl, sh, pa = scene.fluid, scene.shear, scene.particles
+    x = np.asarray(positions, dtype=float)
+    y = np.linspace(0.0, scene.box[1], npoints)
+    eta = float(eta_of(fl, fl.rho_mean))
+    uc, srate, _ = stokes_profile(y, scene.box[0], scene.box[1], fl.rho_mean, eta, sh.c, sh.nx,
+                                  sh.eps1, sh.eps2)
+    out = dict(y=y, u_stokes=uc, shear_rate=srate, eta=eta, rows=None, lattice=None,
+               lattice_error=None)
+    if pa.lattice != "square":
+        return out
+    yr, px = row_average(np.asarray(momentum)[:, 0], x, pa.spacing)
+    _, mm = row_average(np.asarray(mass), x, pa.spacing)
+    u = px / mm
+    out["rows"] = (yr, u)
+    if scene.dimension == 2:
+        yl, ul = lattice_stokes_profile(scene, x)
+        out["lattice"] = (yl, ul)
+        out["lattice_error"] = float(np.abs(u - ul).max() / np.abs(ul).max())
+    return out

@@ -384,12 +384,11 @@ def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
 def fig_shear_states(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) -> str:
     """III (density + arrows), u_x(y) of III against Stokes, IV (density + arrows)."""
     from pyworkflow.physics import shear as SH
-    from pyworkflow.physics.models import eta_of
     from pyworkflow.physics.shapes import image_shape
 
     k = len(st.mass)
     x = np.asarray(st.positions)
-    fl, sh, pa = sc.fluid, sc.shear, sc.particles
+    fl, sh = sc.fluid, sc.shear
     fields = [plane.fields(st.mass[i], st.momentum[i]) for i in (0, k - 1)]
     rmin = min(float(r.min()) for r, _ in fields)
     rmax = max(float(r.max()) for r, _ in fields)
@@ -438,21 +437,16 @@ def fig_shear_states(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None)
         axs[0].quiverkey(quiv, 0.55, -0.11, vkey, f"arrow key: {vkey:g} {U_VEL}", coordinates="axes",
                          labelpos="E", color=ARROW, fontproperties={"size": 8})
     ax = axs[1]
-    yr, px = SH.row_average(st.momentum[0][:, 0], x, pa.spacing) if pa.lattice == "square" else (None, None)
-    yy = np.linspace(0.0, sc.box[1], 400)
-    eta = float(eta_of(fl, fl.rho_mean))
-    uc, srate, F0 = SH.stokes_profile(yy, sc.box[0], sc.box[1], fl.rho_mean, eta, sh.c, sh.nx,
-                                      sh.eps1, sh.eps2)
-    ax.plot(uc, yy, "-", color="0.3", lw=1.3, label=f"continuum Stokes (η = {eta:g})")
+    prof = SH.profiles_of_iii(sc, x, st.mass[0], st.momentum[0])
+    ax.plot(prof["u_stokes"], prof["y"], "-", color="0.3", lw=1.3,
+            label=f"continuum Stokes (η = {prof['eta']:g})")
     note = ""
-    if yr is not None:
-        _, mm = SH.row_average(st.mass[0], x, pa.spacing)
-        u = px / mm
-        if sc.dimension == 2:
-            yl, ul = SH.lattice_stokes_profile(sc, x)
+    if prof["rows"] is not None:
+        yr, u = prof["rows"]
+        if prof["lattice"] is not None:
+            yl, ul = prof["lattice"]
             ax.plot(ul, yl, "--", color="C2", lw=1.3, label="lattice Stokes (pair friction)")
-            err = np.abs(u - ul).max() / np.abs(ul).max()
-            note = f"III vs lattice Stokes: {100 * err:.2g} % of max|u|"
+            note = f"III vs lattice Stokes: {100 * prof['lattice_error']:.2g} % of max|u|"
         ax.plot(u, yr, "o", color=ARROW, ms=3.5, label="III: Σ P_x / Σ m per lattice row")
     else:
         v = plane.fields(st.mass[0], st.momentum[0])[1]
@@ -463,7 +457,7 @@ def fig_shear_states(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None)
     ax.set_ylim(0, sc.box[1])
     ax.legend(fontsize=8, loc="lower right")
     ax.grid(alpha=0.3)
-    ax.set_title(f"x-averaged velocity of III\nshear rate s = F0/(2η) = {srate:.3g} /time; {note}",
+    ax.set_title(f"x-averaged velocity of III\nshear rate s = F0/(2η) = {prof['shear_rate']:.3g} /time; {note}",
                  fontsize=9)
     ax.tick_params(labelsize=8)
     fig.suptitle(f"{sc.name}: steady states with the forcing c = {sh.c:g}, nx = {sh.nx}, "
