@@ -33,9 +33,10 @@ OUT = Path(__file__).resolve().parent / "out"
 STYLE = "sph/korteweg sigma 0.6 kappa 1.0 fe doublewell 0.5 1.0 3.0"
 
 
-def setup(L, lx, ly, h, rho0, eta, kT, seed, dt, triclinic):
-    tilt = " 0 0 0" if triclinic else ""
-    kind = "prism" if triclinic else "block"
+def setup(L, lx, ly, h, rho0, eta, kT, seed, dt, xy=0.0):
+    """The 2D lattice in a periodic prism of tilt xy (a triclinic box, as fix deform needs)."""
+    tilt = f" {xy!r} 0 0"
+    kind = "prism"
     L.commands_string(f"""
         units lj
         dimension 2
@@ -54,12 +55,13 @@ def setup(L, lx, ly, h, rho0, eta, kT, seed, dt, triclinic):
     """)
 
 
-def wave_viscosity(x, m, rho, lx, ly, h, rho0, eta):
-    """eta of the shear wave v_x = U sin(2 pi y/ly) from the friction force at positions x."""
+def wave_viscosity(x, xy, m, lx, ly, h, rho0, eta):
+    """eta of the shear wave v_x = U sin(2 pi y/ly) from the friction force at positions x,
+    in the sheared cell of tilt xy (the wave depends on y only, so it is periodic there)."""
     k, U = 2 * math.pi / ly, 1e-3
     L = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
     try:
-        setup(L, lx, ly, h, rho0, eta, 0.0, 1, 1e-3, triclinic=False)
+        setup(L, lx, ly, h, rho0, eta, 0.0, 1, 1e-3, xy=xy)
         n = L.get_natoms()
         x3 = np.zeros((n, 3))
         x3[:, :2] = x
@@ -94,7 +96,7 @@ def main(argv=None):
     h, rho0, eta, dt = 0.5, 1.0, 1.0, 0.002
     L = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
     t0 = time.time()
-    setup(L, lx, ly, h, rho0, eta, a.kT, 3, dt, triclinic=True)
+    setup(L, lx, ly, h, rho0, eta, a.kT, 3, dt)
     n = L.get_natoms()
     m = rho0 * h * h
     x = np.ctypeslib.as_array(L.gather_atoms("x", 1, 3)).reshape(n, 3).copy()
@@ -125,10 +127,8 @@ def main(argv=None):
         temps.append(float(L.extract_compute("tp", 0, 0)))
         xs = np.ctypeslib.as_array(L.gather_atoms("x", 1, 3)).reshape(n, 3)[:, :2].copy()
         # positions in the sheared cell, mapped back to the orthogonal box of the wave
-        lo, hi = L.extract_box()[0:2]
-        xy = L.extract_box()[2]
-        xs[:, 0] = np.mod(xs[:, 0] - xy * (xs[:, 1] - lo[1]) / ly, lx)
-        waves.append(wave_viscosity(xs, m, None, lx, ly, h, rho0, eta))
+        xy = L.extract_box()[2]  # the cell as it is now (fix deform, flipped)
+        waves.append(wave_viscosity(xs, xy, m, lx, ly, h, rho0, eta))
         print(f"  sample {s + 1}/{a.samples}: <pxy> = {pxy[-1]:.5f}, eta_wave = {waves[-1]:.4f}, "
               f"T = {temps[-1]:.4f}", flush=True)
     L.close()
