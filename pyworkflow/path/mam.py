@@ -1,0 +1,320 @@
+"""Minimum action paths with a noise-free linear constraint (the fluid's structure).
+
+The fixed-position fields are x = (q, p): q the cell masses (no noise), p the cell
+momenta, with
+
+    dq/dt = C p                                  (linear, noise-free: the mass equation)
+    dp/dt = f(q, p) + sqrt(2 eps) sigma(q) dW,   a(q) = sigma sigma^T  (noise on p only),
+
+so a path must satisfy dq/dt = C p exactly and its Freidlin-Wentzell action is
+
+    S = (1/4) int xi^T a(q)^+ xi dt,   xi = dp/dt - f(q, p)
+
+(probability ~ exp(-S / eps); with the fluid's eps = kT, a = B R B^T, the normalization
+of :mod:`pyworkflow.path.action`).  The geometric method of
+:mod:`pyworkflow.path.gmam` needs an invertible a; here a is degenerate and the time
+cannot be eliminated pointwise, so the path carries its durations.
+
+Discretization (midpoint rule): images x_0 .. x_{K-1}, segment durations tau_k > 0,
+
+    q_{k+1} - q_k = tau_k C pbar_k,   xi_k = (p_{k+1} - p_k) / tau_k - f(qbar_k, pbar_k),
+    S = (1/4) sum_k tau_k xi_k . a(qbar_k)^+ xi_k,
+
+bars the segment midpoints.  The unknowns are the interior momenta p_1 .. p_{K-2} and
+s_k = ln tau_k; the masses follow from the constraint, q_k = q_0 + sum_{j<k} tau_j C
+pbar_j, so every iterate satisfies the mass equation exactly, and the end condition
+q_{K-1} = q_B is kept by an augmented Lagrangian.  Minimized by L-BFGS with the exact
+gradient of the discrete action (:func:`objective`; adjoint of the cumulative sum), the
+momenta preconditioned by the action's stiff part (:class:`Preconditioner`).  The
+durations are free, so the images place themselves (measured: arc lengths within
+0.04-5.5 of their mean on the linear test system); :func:`redistribute` (equal arc
+length between rounds, ``spread=True``) is available but measured worse there (the time
+interpolation perturbs the path more than the optimizer gains).  From a stable point
+the optimal path takes infinite time: the discrete path's total time is set by the
+resolution near that point, and the action converges from above as the images grow
+(measured on the damped oscillator: error 4.5e-3, 1.1e-3, 2.6e-4 at 20, 40, 80 images).
+The action has local minima for underdamped systems (paths that spiral fewer times):
+start from a good path (the fluid: the string's path, whose time comes from the mass
+equation).
+
+A :class:`System` provides the drift, its vector-Jacobian products, the linear map C
+and the metric solve; the systems with a known answer are in
+:mod:`pyworkflow.testing.mam_systems`.  Units are those of q, p and t; S has the units
+of eps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import cholesky_banded, solve_banded
+from scipy.optimize import minimize
+
+
+class System:
+    """The constrained stochastic system, on batches of K points (leading axis).
+
+    Shapes: Q (K, nq), P (K, np).  ``C(P)`` -> (K, nq) and ``CT(Y)`` -> (K, np) the
+    linear map of the mass equation and its transpose; ``f(Q, P)`` -> (K, np) the drift
+    of p; ``f_vjp(Q, P, W)`` -> (J_q^T W (K, nq), J_p^T W (K, np)); ``solve(Q, Xi)`` ->
+    Y = a(q)^+ Xi (K, np) (Xi projected on the range of a first, if a is singular);
+    ``quad_grad(Q, Y)`` -> d/dq (Y^T a(q) Y) at fixed Y (K, nq), zero for a constant
+    metric; ``weights`` -> (wq (nq,), wp (np,)): the metric of the arc length."""
+
+    def C(self, P):
+        raise NotImplementedError
+
+    def CT(self, Y):
+        raise NotImplementedError
+
+    def f(self, Q, P):
+        raise NotImplementedError
+
+    def f_vjp(self, Q, P, W):
+        raise NotImplementedError
+
+    def solve(self, Q, Xi):
+        raise NotImplementedError
+
+    def quad_grad(self, Q, Y):
+        return np.zeros(Q.shape)
+
+    def weights(self, nq, np_):
+        return np.ones(nq), np.ones(np_)
+
+
+@dataclass
+class Path:
+    """A discrete path: masses Q (K, nq), momenta P (K, np), durations tau (K-1,)."""
+
+    Q: np.ndarray
+    P: np.ndarray
+    tau: np.ndarray
+
+    @property
+    def time(self):
+        """Time of each image from the first, (K,)."""
+        return np.concatenate([[0.0], np.cumsum(self.tau)])
+
+
+def integrate_q(q0, P, tau, system: System):
+    """q_k = q_0 + sum_{j<k} tau_j C pbar_j, (K, nq): the masses the constraint gives."""
+    inc = tau[:, None] * system.C(0.5 * (P[1:] + P[:-1]))
+    return np.concatenate([q0[None], q0[None] + np.cumsum(inc, axis=0)])
+
+
+def segment_actions(path: Path, system: System):
+    """(1/4) tau_k xi_k . a^+ xi_k per segment (K-1,), with xi (K-1, np) and
+    y = a^+ xi (K-1, np)."""
+    Q, P, tau = path.Q, path.P, path.tau
+    Qm, Pm = 0.5 * (Q[1:] + Q[:-1]), 0.5 * (P[1:] + P[:-1])
+    xi = np.diff(P, axis=0) / tau[:, None] - system.f(Qm, Pm)
+    y = system.solve(Qm, xi)
+    return 0.25 * tau * np.einsum("ki,ki->k", xi, y), xi, y
+
+
+def action(path: Path, system: System) -> float:
+    """The discrete action S of a path (units of eps)."""
+    return float(np.sum(segment_actions(path, system)[0]))
+
+
+@dataclass
+class Problem:
+    """Fixed data of a minimization: the end images (q_A, p_A), (q_B, p_B), the number
+    of images K and the constraint's multiplier ``lam`` (nq,) and penalty ``mu``."""
+
+    system: System
+    qA: np.ndarray
+    pA: np.ndarray
+    qB: np.ndarray
+    pB: np.ndarray
+    K: int
+    lam: np.ndarray = None
+    mu: float = 1.0
+
+    def __post_init__(self):
+        if self.lam is None:
+            self.lam = np.zeros_like(self.qA)
+
+    def unpack(self, z) -> Path:
+        npp = len(self.pA)
+        n = (self.K - 2) * npp
+        P = np.concatenate([self.pA[None], z[:n].reshape(self.K - 2, npp), self.pB[None]])
+        tau = np.exp(z[n:])
+        return Path(integrate_q(self.qA, P, tau, self.system), P, tau)
+
+    def pack(self, path: Path):
+        return np.concatenate([path.P[1:-1].ravel(), np.log(path.tau)])
+
+    def end_gap(self, path: Path):
+        """q_{K-1} - q_B (nq,): the residual of the end condition."""
+        return path.Q[-1] - self.qB
+
+
+def objective(z, prob: Problem):
+    """The augmented Lagrangian S + lam . g + (mu/2) |g|^2 (g = q_{K-1} - q_B) and its
+    exact gradient with respect to z = (interior p, ln tau)."""
+    sysm = prob.system
+    path = prob.unpack(z)
+    Q, P, tau = path.Q, path.P, path.tau
+    Qm, Pm = 0.5 * (Q[1:] + Q[:-1]), 0.5 * (P[1:] + P[:-1])
+    dP = np.diff(P, axis=0)
+    xi = dP / tau[:, None] - sysm.f(Qm, Pm)
+    y = sysm.solve(Qm, xi)
+    S = 0.25 * float(np.sum(tau * np.einsum("ki,ki->k", xi, y)))
+    g = Q[-1] - prob.qB
+    L = S + float(prob.lam @ g) + 0.5 * prob.mu * float(g @ g)
+    # d(xi^T a^+ xi) = 2 y . dxi - y^T da y
+    gJq, gJp = sysm.f_vjp(Qm, Pm, y)
+    gtau = 0.25 * np.einsum("ki,ki->k", xi, y) - 0.5 * np.einsum("ki,ki->k", y, dP) / tau
+    gdP = 0.5 * y  # d/d(dP_k)
+    gPm = -0.5 * tau[:, None] * gJp
+    gQm = -0.5 * tau[:, None] * gJq - 0.25 * tau[:, None] * sysm.quad_grad(Qm, y)
+    gP = np.zeros_like(P)
+    gP[1:] += gdP + 0.5 * gPm
+    gP[:-1] += -gdP + 0.5 * gPm
+    gQ = np.zeros_like(Q)
+    gQ[1:] += 0.5 * gQm
+    gQ[:-1] += 0.5 * gQm
+    gQ[-1] += prob.lam + prob.mu * g
+    # q_k = q_0 + sum_{j<k} tau_j C pbar_j: segment j feeds every q_k with k > j
+    H = np.cumsum(gQ[:0:-1], axis=0)[::-1]  # H_j = sum_{k>j} gQ_k, (K-1, nq)
+    gtau = gtau + np.einsum("ki,ki->k", H, sysm.C(Pm))
+    CH = tau[:, None] * sysm.CT(H)
+    gP[1:] += 0.5 * CH
+    gP[:-1] += 0.5 * CH
+    grad = np.concatenate([gP[1:-1].ravel(), tau * gtau])
+    return L, grad
+
+
+def redistribute(path: Path, system: System) -> Path:
+    """The images moved to equal arc length of the (q, p) polygon in the metric
+    ``system.weights``: p and the time interpolated linearly at the new positions, the
+    masses integrated again from the constraint (so it stays exact)."""
+    Q, P = path.Q, path.P
+    wq, wp = system.weights(Q.shape[1], P.shape[1])
+    dl = np.sqrt(np.sum(wq * np.diff(Q, axis=0) ** 2, axis=1) + np.sum(wp * np.diff(P, axis=0) ** 2, axis=1))
+    s = np.concatenate([[0.0], np.cumsum(dl)])
+    if s[-1] <= 0:
+        return path
+    snew = np.linspace(0.0, s[-1], len(P))
+    t = np.interp(snew, s, path.time)
+    Pn = np.stack([np.interp(snew, s, P[:, i]) for i in range(P.shape[1])], axis=1)
+    Pn[0], Pn[-1] = P[0], P[-1]
+    tau = np.maximum(np.diff(t), 1e-12 * max(t[-1], 1e-300))
+    return Path(integrate_q(Q[0], Pn, tau, system), Pn, tau)
+
+
+@dataclass
+class Result:
+    """A minimized path, its action ``S`` (units of eps), the end condition's residual
+    ``gap`` (|q_{K-1} - q_B| / |q_B - q_A|), the L-BFGS iterations, ``converged`` and the
+    action after each round (``history``)."""
+
+    path: Path
+    S: float
+    gap: float
+    iterations: int
+    converged: bool
+    history: list = field(default_factory=list)
+
+
+class Preconditioner:
+    """The change of variables u = U p on the interior momenta, U^T U = T / scale with
+    T the tridiagonal Hessian of sum_k |p_{k+1} - p_k|^2 / tau_k over the images (the
+    stiff part of the action's Hessian, the same for every component; banded Cholesky
+    once per round); ln tau is left as it is."""
+
+    def __init__(self, tau):
+        w = 1.0 / tau  # (K-1,)
+        diag = w[:-1] + w[1:]  # interior images 1 .. K-2
+        ab = np.zeros((2, len(diag)))
+        ab[1] = diag
+        ab[0, 1:] = -w[1:-1]
+        self.scale = float(np.mean(diag))
+        self.cb = cholesky_banded(ab / self.scale, lower=False)  # upper: U^T U = T / scale
+
+    def to_p(self, U):
+        """p = U^-1 u (rows: images), (K-2, np)."""
+        return solve_banded((0, 1), self.cb, U) / np.sqrt(self.scale)
+
+    def to_u(self, P):
+        """u = U p, (K-2, np)."""
+        ab = self.cb
+        out = ab[1][:, None] * P
+        out[:-1] += ab[0, 1:][:, None] * P[1:]
+        return out * np.sqrt(self.scale)
+
+    def grad_u(self, G):
+        """d/du of a function whose gradient in p is G: U^-T G, (K-2, np)."""
+        ab = self.cb
+        lower = np.zeros((2, G.shape[0]))
+        lower[0] = ab[1]
+        lower[1, :-1] = ab[0, 1:]
+        return solve_banded((1, 0), lower, G) / np.sqrt(self.scale)
+
+
+def _objective_u(z, prob: Problem, pre: Preconditioner):
+    npp = len(prob.pA)
+    n = (prob.K - 2) * npp
+    U = z[:n].reshape(prob.K - 2, npp)
+    zp = np.concatenate([pre.to_p(U).ravel(), z[n:]])
+    L, g = objective(zp, prob)
+    gu = pre.grad_u(g[:n].reshape(prob.K - 2, npp)).ravel()
+    return L, np.concatenate([gu, g[n:]])
+
+
+def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inner: int = 300,
+                    gtol: float = 1e-9, gap_tol: float = 1e-8, stol: float = 1e-10,
+                    mu: float = None, spread: bool = False) -> Result:
+    """Minimize the discrete action from ``path0`` (its first and last momenta and its
+    first masses stay; the last masses are held at ``qB``, default ``path0.Q[-1]``).
+
+    Rounds of L-BFGS (``inner`` iterations at most; momenta preconditioned by
+    :class:`Preconditioner`) on the augmented Lagrangian, each followed by the
+    multiplier update lam += mu g (mu raised 10x when the gap fell by less than 4x) and,
+    with ``spread``, :func:`redistribute`.  Converged when the relative end gap is below
+    ``gap_tol`` and the action changed by less than ``stol`` (relative) over a round.  ``mu``: the
+    initial penalty (default 10 S_0 / |q_B - q_A|^2)."""
+    qB = np.asarray(path0.Q[-1] if qB is None else qB, dtype=float)
+    K = len(path0.P)
+    span = max(float(np.linalg.norm(qB - path0.Q[0])), 1e-300)
+    S0 = max(abs(action(path0, system)), 1e-12)
+    prob = Problem(system, path0.Q[0].copy(), path0.P[0].copy(), qB, path0.P[-1].copy(), K,
+                   mu=(10.0 * S0 / span**2) if mu is None else mu)
+    path = redistribute(path0, system) if spread else path0
+    hist, its, prev = [], 0, None
+    gap = np.inf
+    npp = len(prob.pA)
+    n = (K - 2) * npp
+    # durations within [e^-25, e^8] of the initial mean (bounds keep exp finite)
+    lt = float(np.log(np.mean(path.tau)))
+    bounds = [(None, None)] * n + [(lt - 25.0, lt + 8.0)] * (K - 1)
+    for _ in range(rounds):
+        pre = Preconditioner(path.tau)
+        z0 = prob.pack(path)
+        z0[:n] = pre.to_u(path.P[1:-1]).ravel()
+        z0[n:] = np.clip(z0[n:], lt - 25.0, lt + 8.0)
+        res = minimize(_objective_u, z0, args=(prob, pre), jac=True, method="L-BFGS-B", bounds=bounds,
+                       options=dict(maxiter=inner, gtol=gtol, ftol=1e-15, maxcor=20))
+        its += int(res.nit)
+        z = res.x.copy()
+        z[:n] = pre.to_p(z[:n].reshape(K - 2, npp)).ravel()
+        path = prob.unpack(z)
+        g = prob.end_gap(path)
+        prob.lam = prob.lam + prob.mu * g
+        new_gap = float(np.linalg.norm(g)) / span
+        if new_gap > 0.25 * gap:
+            prob.mu *= 10.0
+        if spread:
+            path = redistribute(path, system)
+        gap = new_gap
+        S = action(path, system)
+        if not np.isfinite(S):
+            raise FloatingPointError("the action of the path is not finite: the minimization blew up")
+        hist.append(S)
+        if prev is not None and gap < gap_tol and abs(S - prev) <= stol * max(abs(S), 1e-300):
+            return Result(path, S, gap, its, True, hist)
+        prev = S
+    return Result(path, hist[-1], gap, its, False, hist)
