@@ -129,6 +129,7 @@ def _check_path_keys(s):
                          "(only there are the flow's states at rest the critical points of F_h), "
                          f"got 'path.force' = {_r(pa.force)}")
     _choice(pa.engine, "path.engine", C.allowed(C.EngineKind))
+    _choice(pa.device, "path.device", C.allowed(C.Device))
     _auto_or_num(pa.droplet_radius, "path.droplet_radius", positive=True)
     if pa.droplet_radius != "auto" and 2 * pa.droplet_radius >= min(s.box):
         raise SceneError(f"'path.droplet_radius' = {pa.droplet_radius} does not fit in the box")

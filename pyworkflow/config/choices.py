@@ -57,10 +57,22 @@ class Reparam(StrEnum):
 
 
 class EngineKind(StrEnum):
-    """``path.engine``: how LAMMPS evaluates the images (pyworkflow.lammps.engine)."""
+    """``path.engine``: what evaluates the images: LAMMPS (pyworkflow.lammps.engine), all
+    of a rank's images in one run or one run per image, or the batched JAX engine
+    (pyworkflow.arrays.engine)."""
 
     MULTI_IMAGE = "multi-image"
     PER_IMAGE = "per-image"
+    ARRAY = "array"
+
+
+class Device(StrEnum):
+    """``path.device``: where the array engine runs ("auto": a GPU when JAX sees one,
+    else the CPU; pyworkflow.arrays.engine.resolve_device)."""
+
+    AUTO = "auto"
+    CPU = "cpu"
+    GPU = "gpu"
 
 
 class Lattice(StrEnum):

@@ -185,7 +185,10 @@ class PathSettings:
     # L-BFGS: needs force = "chemical"; the flow takes over if it fails) or "auto":
     # minimize with force = "chemical" and no [shear], else explicit
     engine: str = "multi-image"  # "multi-image": all images of a rank in one LAMMPS run
-    # (pair_style ... images K); "per-image": one run per image (the reference; same result)
+    # (pair_style ... images K); "per-image": one run per image (the reference; same result);
+    # "array": all images in one batched JAX call (pyworkflow.arrays, same numbers)
+    device: str = "auto"  # where the array engine runs: "auto" (a GPU if JAX sees one, else
+    # the CPU with a notice), "cpu" or "gpu" (no GPU visible: the CPU, with a notice)
 
 
 @dataclass

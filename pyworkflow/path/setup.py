@@ -13,7 +13,8 @@ from pyworkflow.config.scene import Scene
 from pyworkflow.errors import UserError
 from pyworkflow.fixedpos.flow import Flow
 from pyworkflow.fixedpos.remap import Geometry
-from pyworkflow.lammps.engine import FixedEngine, make_engine
+from pyworkflow.arrays.engine import make_engine
+from pyworkflow.lammps.engine import FixedEngine
 from pyworkflow.runtime.parallel import world
 from pyworkflow.runtime.progress import say
 
