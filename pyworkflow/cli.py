@@ -244,6 +244,10 @@ def _check(a):
     print("plan (every automatic choice; the path file stores it as attribute 'plan'):")
     for line in plan.lines():
         print(f"  {line}")
+    if plan.engine == "array":
+        from pyworkflow.arrays.engine import describe_device
+
+        print(f"engine: {describe_device(sc.path.device)}")
     from pyworkflow.fixedpos.timestep import SAFETY_WAVE, wave_limit
 
     if plan.dt is None:

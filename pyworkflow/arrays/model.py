@@ -27,6 +27,7 @@ Everything is float64 (``jax_enable_x64`` is switched on when this module is imp
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -148,11 +149,13 @@ def bulk_f(fe):
     raise ValueError(f"unknown free-energy model {name!r} (known: doublewell, vdw)")
 
 
+@functools.lru_cache(maxsize=16)
 def make_batch(ph: Physics, n: int):
     """The jitted evaluation of K images for N = ``n`` atoms:
     ``batch(M, P, I, J, DX, eps)`` with M (K, N), P (K, N, d), the pair list I, J (Pn,),
     DX (Pn, d) and the penalty eps -> (F_h (K,), F^C (K, N, d), -R v (K, N, d),
-    mu (K, N), min_i rho_i (K,))."""
+    mu (K, N), min_i rho_i (K,)).  Cached by (physics, N): engines of the same system
+    share one compiled function per number of images."""
     w_of, g1_of, w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)
     f_of = bulk_f(ph.fe)
     kappa, pb = ph.kappa, ph.pb
