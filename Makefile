@@ -3,7 +3,8 @@ PY      ?= python3
 VENV    := .venv
 VPY     := $(VENV)/bin/python
 DEPS    := "lammps[mpi]==2025.7.22.4.0" mpich mpi4py numpy scipy h5py matplotlib tqdm threadpoolctl \
-           pytest pytest-xdist hypothesis mpmath MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja
+           pytest pytest-xdist hypothesis mpmath MDAnalysis nbclient nbformat ipykernel scikit-build-core cmake ninja \
+           "jax[cpu]"
 STAMP   := $(VENV)/.deps-stamp
 SOURCES := $(wildcard lammps_plugin/*.cpp lammps_plugin/*.h lammps_plugin/CMakeLists.txt \
            pyworkflow/*.py pyworkflow/*/*.py) pyproject.toml
