@@ -30,12 +30,12 @@ SCENE = os.path.join(os.path.dirname(HERE), "inputs", "scenes", "droplet-2d-smal
 
 VARIANTS = {
     "default": {},
-    "projected": {"path.method": "projected"},
-    "centered-tangent": {"path.tangent": "centered", "path.method": "projected"},
+    "projected": {"path.update": "projected"},
+    "centered-tangent": {"path.tangent": "centered", "path.update": "projected"},
     "lambda=0.1": {"path.momentum_weight": 0.1},
     "lambda=1": {"path.momentum_weight": 1.0},
     "lambda=10": {"path.momentum_weight": 10.0},
-    "cubic": {"path.reparam": "cubic", "path.method": "projected"},
+    "cubic": {"path.reparam": "cubic", "path.update": "projected"},
     "dt=0.05": {"path.dt": 0.05},
     "dt=0.15": {"path.dt": 0.15, "path.relax_dt": 0.1},
     "dt=0.2": {"path.dt": 0.2, "path.relax_dt": 0.1},

@@ -105,7 +105,7 @@ def _string_run(tmp_path, np_, iters, **keys):
     (2, {}),  # Anderson, linear reparametrization, the climbing image on
     (3, {}),  # blocks of 2, 2, 1 images
     (6, {}),  # more ranks than the 5 interior images: empty blocks
-    (2, {"stepper": '"explicit"', "reparam": '"cubic"', "method": '"projected"'}),
+    (2, {"stepper": '"explicit"', "reparam": '"cubic"', "update": '"projected"'}),
 ])
 def test_blocks_of_images_give_the_serial_string(tmp_path, np_, keys):
     """Under mpirun each rank updates its block of images (forces, rates, tangents,

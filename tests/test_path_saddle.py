@@ -148,7 +148,7 @@ def test_climbing_image_sits_on_the_saddle_and_a_plain_string_misses_it(tiny_pat
     assert st.converged and st.climbing
     assert nk_miss(su, st) < TINY_BOUND
     assert rate_at_top(su, st) < 2e-3
-    sc = tiny_scene(climb="false", method='"projected"')
+    sc = tiny_scene(climb="false", update='"projected"')
     own = driver.setup(sc)
     try:
         plain = driver.run_path(sc, str(tmp_path / "plain.h5"), quiet=True, su=own)

@@ -47,7 +47,8 @@ def test_attributes_equal_what_the_run_computed(written):
     assert bool(attrs["converged"]) is True is st.converged
     assert bool(attrs["climbing"]) is True is st.climbing
     assert attrs["scene"] == TINY_SCENE == st.scene
-    assert attrs["method"] == "simplified" == st.method
+    assert attrs["method"] == "string" == st.method
+    assert attrs["update"] == "simplified" == st.update
     assert attrs["version"] == pyworkflow.__version__
 
 

@@ -66,7 +66,7 @@ def synthetic(path, dim=2, L=8.0, images=8, saddle=None, converged=True, iterati
         mass=M, momentum=P, positions=x, energy=H, free_energy=H - 0.01, kinetic=np.full(images, 0.01),
         vmax=vmax, iteration=iterations, converged=converged,
         barrier=float(H[sad] - H[0]), residual=hist["residual"][-1] if iterations else float("nan"),
-        residual_ref=1.0, saddle_index=sad, residual_A=1e-6, residual_B=1e-6, method="projected",
+        residual_ref=1.0, saddle_index=sad, residual_A=1e-6, residual_B=1e-6, method="string", update="projected",
         scene=text, history=hist)
     pathfile.write(path, st)
     return path

@@ -40,8 +40,17 @@ images = 8
 def test_minimal_scene_has_defaults():
     s = S.parse(MINIMAL)
     assert s.particles.rc == pytest.approx(1.8)
-    assert s.path.method == "simplified" and s.shear is None
+    assert s.path.method == "string" and s.path.update == "simplified" and s.shear is None
     assert s.source == MINIMAL
+
+
+def test_the_update_spelled_as_before_0_8_is_read_as_path_update():
+    """path.method = "projected" (the string's update, before 0.8) is path.update, and
+    the method is the string; "gmam" is the minimum action method."""
+    s = S.parse(MINIMAL.replace("images = 8", "images = 8\nmethod = \"projected\""))
+    assert s.path.method == "string" and s.path.update == "projected"
+    s = S.parse(MINIMAL.replace("images = 8", "images = 8\nmethod = \"gmam\"\nupdate = \"projected\""))
+    assert s.path.method == "gmam" and s.path.update == "projected"
 
 
 @pytest.mark.parametrize(
@@ -59,6 +68,8 @@ def test_minimal_scene_has_defaults():
         (("lattice = \"square\"", "lattice = \"bcc\""), "particles.lattice"),
         (("images = 8", "images = 2"), "path.images"),
         (("images = 8", "images = 8\nmethod = \"neb\""), "path.method"),
+        (("images = 8", "images = 8\nupdate = \"neb\""), "path.update"),
+        (("images = 8", "images = 8\nmethod = \"projected\"\nupdate = \"simplified\""), "path.method"),
         (("images = 8", "images = 8\ndt = -0.1"), "path.dt"),
         (("dimension = 2", "dimension = 4"), "dimension"),
         (("box = [10.0, 10.0]", "box = [10.0, 10.0, 10.0]"), "box"),

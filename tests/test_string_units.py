@@ -294,11 +294,11 @@ def test_every_option_converges_on_the_tiny_scene(tiny_setup, tmp_path, method, 
     interior image but the saddle, more than 90 % of sum_j |P_j . r^_j| (r^ radial from
     the droplet centre) is inward (measured 100 %), a sign error in the choice of the
     flow on either side reverses it.  The file records the method."""
-    sc = tiny_scene(method=f'"{method}"', tangent=f'"{tangent}"', reparam=f'"{reparam}"',
+    sc = tiny_scene(update=f'"{method}"', tangent=f'"{tangent}"', reparam=f'"{reparam}"',
                     climb=str(climb).lower(), max_iter=2500)
     st = driver.run_path(sc, str(tmp_path / "p.h5"), quiet=True, su=tiny_setup)
     assert st.converged and st.residual < 1e-3, (st.iteration, st.residual)
-    assert st.method == method
+    assert st.method == "string" and st.update == method
     k = st.saddle_index
     assert 0 < k < len(st.energy) - 1
     assert np.all(np.diff(st.energy[: k + 1]) > 0) and np.all(np.diff(st.energy[k:]) < 0)

@@ -100,6 +100,7 @@ def _check_path_keys(s):
     pa = s.path
     _int(pa.images, "path.images", minimum=3)
     _choice(pa.method, "path.method", C.allowed(C.Method))
+    _choice(pa.update, "path.update", C.allowed(C.Update))
     _choice(pa.tangent, "path.tangent", C.allowed(C.Tangent))
     _choice(pa.force, "path.force", C.allowed(C.Force))
     _auto_or_num(pa.dt, "path.dt", positive=True)
@@ -110,17 +111,17 @@ def _check_path_keys(s):
     _int(pa.climb_after, "path.climb_after", minimum=0)
     _num(pa.climb_below, "path.climb_below", positive=True)
     _choice(pa.reparam, "path.reparam", C.allowed(C.Reparam))
-    if pa.method == C.Method.SIMPLIFIED and (pa.reparam == C.Reparam.CUBIC
+    if pa.update == C.Update.SIMPLIFIED and (pa.reparam == C.Reparam.CUBIC
                                             or pa.tangent == C.Tangent.CENTERED):
         key, val = (("path.reparam", pa.reparam) if pa.reparam == C.Reparam.CUBIC
                     else ("path.tangent", pa.tangent))
-        raise SceneError(f"'{key}' = \"{val}\" does not converge with 'path.method' = "
+        raise SceneError(f"'{key}' = \"{val}\" does not converge with 'path.update' = "
                          f"\"simplified\" (the default): the simplified update moves images by "
                          f"the full force and relies on the reparametrization to remove its "
                          f"tangential part, which the {val} one does not do exactly, so the "
                          f"normal residual stalls at 1e-2 .. 2e-2 (measured: 1.5e-2 after 1,500 "
                          f"iterations on droplet-2d-small, 1.6e-2 after 3,000 with Anderson); use "
-                         f"'path.method' = \"projected\" with it")
+                         f"'path.update' = \"projected\" with it")
     _choice(pa.stepper, "path.stepper", C.allowed(C.StringStepper, auto=True))
     _int(pa.anderson_memory, "path.anderson_memory", minimum=1)
     _choice(pa.relax_stepper, "path.relax_stepper", C.allowed(C.RelaxStepper, auto=True))

@@ -36,7 +36,17 @@ class Force(StrEnum):
 
 
 class Method(StrEnum):
-    """``path.method``: the string update (pyworkflow.path.pathstring)."""
+    """``path.method``: what the path is (DESIGN.md §6, §8): the seed's recipe, the string
+    of pyworkflow.path.pathstring, or the minimum action path of the Freidlin-Wentzell
+    action, pyworkflow.path.mam on the string's path."""
+
+    STRING = "string"
+    GMAM = "gmam"
+
+
+class Update(StrEnum):
+    """``path.update``: the string's update (pyworkflow.path.pathstring); before 0.8 it
+    was spelled ``path.method``, which still accepts these two values."""
 
     PROJECTED = "projected"
     SIMPLIFIED = "simplified"

@@ -149,8 +149,11 @@ class PathSettings:
     """Settings of the projected string iteration (DESIGN.md §3)."""
 
     images: int
-    method: str = "simplified"  # "simplified" (full force, then reparametrize; measured
-    # ~9 % fewer iterations, same barrier) or "projected" (normal component only)
+    method: str = "string"  # "string" (the seed's recipe) or "gmam" (the minimum action
+    # path, pyworkflow.path.mam, from the string's path; needs friction)
+    update: str = "simplified"  # the string's update: "simplified" (full force, then
+    # reparametrize; measured ~9 % fewer iterations, same barrier) or "projected" (normal
+    # component only); before 0.8 spelled path.method = "simplified" / "projected"
     tangent: str = "upwind"  # "upwind" (by energy) or "centered"
     dt: float | str = "auto"  # pseudo-time step (time units); "auto": 0.75 x the explicit
     # stability limit of the flow (pyworkflow.fixedpos.timestep: fastest modes and long sound waves)
@@ -236,6 +239,19 @@ _TABLES = {"fluid": Fluid, "particles": Particles, "path": PathSettings, "shear"
 _TOP = {"name", "dimension", "box"}
 
 
+def _legacy_path(table):
+    """The [path] table with the spelling before 0.8, path.method = "simplified" or
+    "projected" (the string's update), read as path.update (the method is the string)."""
+    if not isinstance(table, dict) or table.get("method") not in ("simplified", "projected"):
+        return table
+    t = dict(table)
+    if "update" in t and t["update"] != t["method"]:
+        raise SceneError(f"'path.method' = \"{t['method']}\" (the update's spelling before 0.8) "
+                         f"contradicts 'path.update' = {_r(t['update'])}")
+    t["update"] = t.pop("method")
+    return t
+
+
 def from_dict(d: dict, source: str = "") -> Scene:
     """Scene from a parsed TOML table (raises SceneError)."""
     if not isinstance(d, dict):
@@ -258,7 +274,7 @@ def from_dict(d: dict, source: str = "") -> Scene:
         box=tuple(float(b) if isinstance(b, (int, float)) and not isinstance(b, bool) else b for b in box),
         fluid=_build(Fluid, d["fluid"], "fluid"),
         particles=_build(Particles, d["particles"], "particles"),
-        path=_build(PathSettings, d["path"], "path"),
+        path=_build(PathSettings, _legacy_path(d["path"]), "path"),
         shear=_build(Shear, d["shear"], "shear") if "shear" in d else None,
         dynamics=_build(Dynamics, d.get("dynamics", {}), "dynamics"),
         source=source,

@@ -57,7 +57,8 @@ class PathState:
     saddle_index: int = -1
     residual_A: float = float("nan")
     residual_B: float = float("nan")
-    method: str = ""
+    method: str = ""  # attribute "method": "string" (the seed's recipe) or "gmam"
+    update: str = ""  # attribute "update": the string's update, "simplified" or "projected"
     climbing: bool = False
     scene: str = ""
     history: dict = field(default_factory=lambda: {"residual": [], "barrier": [], "wall_time": []})
@@ -151,6 +152,8 @@ def _write_file(tmp, st: PathState):
         for k in ("residual", "residual_ref", "residual_A", "residual_B"):
             f.attrs[k] = float(getattr(st, k))
         f.attrs["method"] = st.method
+        if st.update:
+            f.attrs["update"] = st.update
         f.attrs["climbing"] = bool(st.climbing)
         f.attrs["step_scale"] = float(st.step_scale)
         f.attrs["dt"] = float(st.dt)
@@ -184,6 +187,15 @@ def _write_file(tmp, st: PathState):
                     sg.attrs[k] = v
 
 
+def _method_attrs(a) -> dict:
+    """method and update of a file's attributes; a file before 0.8 has the update in
+    "method" ("simplified" or "projected") and no "update"."""
+    m, u = str(a.get("method", "")), str(a.get("update", ""))
+    if m in ("simplified", "projected") and not u:
+        m, u = "string", m
+    return dict(method=m, update=u)
+
+
 def read(path) -> PathState:
     with h5py.File(path, "r") as f:
         a = f.attrs
@@ -205,7 +217,7 @@ def read(path) -> PathState:
             saddle_index=int(a.get("saddle_index", -1)),
             residual_A=float(a.get("residual_A", np.nan)),
             residual_B=float(a.get("residual_B", np.nan)),
-            method=str(a.get("method", "")),
+            **_method_attrs(a),
             climbing=bool(a.get("climbing", False)),
             step_scale=float(a.get("step_scale", 1.0)),
             dt=float(a.get("dt", np.nan)),

@@ -117,7 +117,7 @@ def _state(su: Setup, sc: Scene, st: PathString, step, hist, ends, converged, re
         iteration=st.iteration, converged=converged,
         barrier=float(H[step.saddle] - H[0]), residual=step.residual / ref, residual_ref=ref,
         saddle_index=step.saddle, residual_A=ends["A"], residual_B=ends["B"],
-        method=sc.path.method, climbing=st.climbing, scene=sc.source,
+        method=sc.path.method, update=sc.path.update, climbing=st.climbing, scene=sc.source,
         history={k: list(v) for k, v in hist.items()},
         stepper=None if stepper is None else stepper.state(),
         step_scale=step_scale, dt=float(sc.path.dt),

@@ -49,7 +49,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import cholesky_banded, solve_banded
-from scipy.optimize import minimize
 
 
 class System:
@@ -60,7 +59,7 @@ class System:
     of p; ``f_vjp(Q, P, W)`` -> (J_q^T W (K, nq), J_p^T W (K, np)); ``solve(Q, Xi)`` ->
     Y = a(q)^+ Xi (K, np) (Xi projected on the range of a first, if a is singular);
     ``quad_grad(Q, Y)`` -> d/dq (Y^T a(q) Y) at fixed Y (K, nq), zero for a constant
-    metric; ``weights`` -> (wq (nq,), wp (np,)): the metric of the arc length."""
+    metric; ``project_p(G)``: the momenta's gradient on the allowed directions; ``weights`` -> (wq (nq,), wp (np,)): the metric of the arc length."""
 
     def C(self, P):
         raise NotImplementedError
@@ -79,6 +78,11 @@ class System:
 
     def quad_grad(self, Q, Y):
         return np.zeros(Q.shape)
+
+    def project_p(self, G):
+        """The momenta's gradient G (K, np) on the directions a path may move in
+        (default: all; the fluid keeps each image's total momentum)."""
+        return G
 
     def weights(self, nq, np_):
         return np.ones(nq), np.ones(np_)
@@ -184,7 +188,7 @@ def objective(z, prob: Problem):
     CH = tau[:, None] * sysm.CT(H)
     gP[1:] += 0.5 * CH
     gP[:-1] += 0.5 * CH
-    grad = np.concatenate([gP[1:-1].ravel(), tau * gtau])
+    grad = np.concatenate([sysm.project_p(gP[1:-1]).ravel(), tau * gtau])
     return L, grad
 
 
@@ -255,11 +259,73 @@ class Preconditioner:
         return solve_banded((1, 0), lower, G) / np.sqrt(self.scale)
 
 
+class Infeasible(ArithmeticError):
+    """A trial point where the system cannot be evaluated (a mass or density not
+    positive, a metric solve that fails): the line search steps back."""
+
+
+def lbfgs(fun, x0, maxiter: int, gtol: float = 1e-12, memory: int = 20):
+    """Minimize ``fun(x) -> (f, grad)`` by L-BFGS (two-loop recursion) with a backtracking
+    (Armijo) line search that also steps back from non-finite values and from
+    :class:`Infeasible`; returns (x, f, iterations).  Stops after ``maxiter`` steps, when
+    the largest gradient entry is below ``gtol``, or when no step decreases f."""
+    x = np.array(x0, dtype=float)
+    f, g = fun(x)
+    if not np.isfinite(f):
+        raise FloatingPointError("the action is not finite at the start of the minimization")
+    S, Y = [], []
+    it = 0
+    for it in range(1, maxiter + 1):
+        if np.max(np.abs(g)) < gtol:
+            return x, f, it - 1
+        q = g.copy()
+        al = []
+        for s_, y_ in zip(reversed(S), reversed(Y)):
+            a_ = (s_ @ q) / (y_ @ s_)
+            al.append(a_)
+            q -= a_ * y_
+        if S:
+            q *= (S[-1] @ Y[-1]) / (Y[-1] @ Y[-1])
+        else:
+            q *= min(1.0, 1.0 / max(np.max(np.abs(g)), 1e-300))
+        for (s_, y_), a_ in zip(zip(S, Y), reversed(al)):
+            q += s_ * (a_ - (y_ @ q) / (y_ @ s_))
+        d = -q
+        slope = g @ d
+        if slope >= 0:  # not a descent direction: restart from the gradient
+            S, Y = [], []
+            d = -g * min(1.0, 1.0 / max(np.max(np.abs(g)), 1e-300))
+            slope = g @ d
+        step = 1.0
+        for _ in range(40):
+            try:
+                fn, gn = fun(x + step * d)
+                ok = np.isfinite(fn) and fn <= f + 1e-4 * step * slope
+            except Infeasible:
+                ok = False
+            if ok:
+                break
+            step *= 0.5
+        else:
+            return x, f, it - 1
+        s_, y_ = step * d, gn - g
+        if s_ @ y_ > 1e-12 * np.sqrt((s_ @ s_) * (y_ @ y_)):
+            S.append(s_)
+            Y.append(y_)
+            if len(S) > memory:
+                S.pop(0)
+                Y.pop(0)
+        x, f, g = x + s_, fn, gn
+    return x, f, it
+
+
 def _objective_u(z, prob: Problem, pre: Preconditioner):
     npp = len(prob.pA)
     n = (prob.K - 2) * npp
     U = z[:n].reshape(prob.K - 2, npp)
     zp = np.concatenate([pre.to_p(U).ravel(), z[n:]])
+    if np.any(zp[n:] > 700.0):  # exp would overflow: a duration beyond any scale
+        raise Infeasible("a segment duration overflowed")
     L, g = objective(zp, prob)
     gu = pre.grad_u(g[:n].reshape(prob.K - 2, npp)).ravel()
     return L, np.concatenate([gu, g[n:]])
@@ -271,7 +337,7 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
     """Minimize the discrete action from ``path0`` (its first and last momenta and its
     first masses stay; the last masses are held at ``qB``, default ``path0.Q[-1]``).
 
-    Rounds of L-BFGS (``inner`` iterations at most; momenta preconditioned by
+    Rounds of L-BFGS (:func:`lbfgs`, ``inner`` iterations at most; momenta preconditioned by
     :class:`Preconditioner`) on the augmented Lagrangian, each followed by the
     multiplier update lam += mu g (mu raised 10x when the gap fell by less than 4x) and,
     with ``spread``, :func:`redistribute`.  Converged when the relative end gap is below
@@ -288,18 +354,13 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
     gap = np.inf
     npp = len(prob.pA)
     n = (K - 2) * npp
-    # durations within [e^-25, e^8] of the initial mean (bounds keep exp finite)
-    lt = float(np.log(np.mean(path.tau)))
-    bounds = [(None, None)] * n + [(lt - 25.0, lt + 8.0)] * (K - 1)
     for _ in range(rounds):
         pre = Preconditioner(path.tau)
         z0 = prob.pack(path)
         z0[:n] = pre.to_u(path.P[1:-1]).ravel()
-        z0[n:] = np.clip(z0[n:], lt - 25.0, lt + 8.0)
-        res = minimize(_objective_u, z0, args=(prob, pre), jac=True, method="L-BFGS-B", bounds=bounds,
-                       options=dict(maxiter=inner, gtol=gtol, ftol=1e-15, maxcor=20))
-        its += int(res.nit)
-        z = res.x.copy()
+        x, _, nit = lbfgs(lambda v: _objective_u(v, prob, pre), z0, inner, gtol)
+        its += nit
+        z = x.copy()
         z[:n] = pre.to_p(z[:n].reshape(K - 2, npp)).ravel()
         path = prob.unpack(z)
         g = prob.end_gap(path)

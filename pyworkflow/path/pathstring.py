@@ -357,7 +357,7 @@ class PathString:
         proj = fl.inner(bm, bP, tm, tP)
         nm = bm - proj[:, None] * tm
         nP = bP - proj[:, None, None] * tP
-        if self.s.method == "projected":
+        if self.s.update == "projected":
             um, uP = nm, nP
         else:
             um, uP = bm, bP

@@ -388,7 +388,7 @@ def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
     ax2.set_xlabel("iteration")
     ax2.grid(alpha=0.3)
     wt = f", wall time {wall[-1]:.3g} s" if len(wall) and math.isfinite(wall[-1]) else ""
-    meth = f"method {st.method}" if st.method else ""
+    meth = f"method {st.method}" + (f", update {st.update}" if st.update else "") if st.method else ""
     fig.suptitle(_title(sc, st, f"convergence of the string ({meth}{wt})", tol), fontsize=10)
     return _savefig(fig, out)
 

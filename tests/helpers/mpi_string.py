@@ -1,7 +1,7 @@
 """Iterate a string of the tiny scene under any number of MPI ranks (or none).
 
 Usage: [mpirun -np N] python mpi_string.py OUT.npz ITERS [KEY=VALUE ...]
-KEY=VALUE: [path] keys of the tiny scene (TOML literals, e.g. reparam='"cubic"' method='"projected"').  The
+KEY=VALUE: [path] keys of the tiny scene (TOML literals, e.g. reparam='"cubic"' update='"projected"').  The
 string is the linear one between the unrelaxed endpoints with its interior images
 pushed towards A (uneven spacing, so that the first reparametrizations take images
 from beyond their neighbours), iterated by pyworkflow.path.driver.advance with the scene's

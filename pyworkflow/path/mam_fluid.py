@@ -1,0 +1,226 @@
+"""The fixed-position fields as a constrained stochastic system for
+:mod:`pyworkflow.path.mam` (issue 22): q = the cell masses m (N,), p = the cell momenta P
+(N, d) flattened to (N d,).
+
+* mass equation (noise-free, linear): dm/dt = C P = -sum_b Q_b P_b (the remap's
+  divergence, :mod:`pyworkflow.fixedpos.remap`);
+* drift of the momenta: b_P(m, P) = B (F^C(m) [+ F^ext] - R(m) P/m) - sum_b Q_b (P v_b)
+  (F^C replaced by F^mu = m Q^T dF_h/dm with path.force = "chemical"),
+  the downhill flow of :class:`pyworkflow.fixedpos.flow.Flow` with s = +1 (the physical
+  deterministic dynamics), written in JAX on the array engine's pair geometry
+  (:mod:`pyworkflow.arrays.model`: F^C = -dF_h/dr by autodiff), so that its
+  vector-Jacobian products are exact;
+* noise: the pair noise on the particle momenta, covariance 2 kT R(m) dt, remapped by B:
+  a(m) = B R(m) B^T (the normalization of :mod:`pyworkflow.path.action`: S in energy
+  units, the rate S / kT).  a^- xi = B^-T R^+ B^-1 xi, R^+ by conjugate gradients
+  preconditioned with one sparse factorization of R at a reference image (R assembled
+  from the pairs, R x = -ff(v = x); one particle grounded, then the mean removed: R's
+  null space is the uniform velocity).  The noise
+  conserves the total momentum, so the momenta's gradient is projected on zero total per
+  image (L-BFGS then keeps every image's total momentum).
+
+Needs the array engine (``path.engine = "array"``): F^C, mu and the friction as JAX
+functions of the masses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from pyworkflow.path.mam import Infeasible, System
+
+
+class FluidSystem(System):
+    """The fields of ``flow`` (a :class:`pyworkflow.fixedpos.flow.Flow` whose engine is a
+    :class:`pyworkflow.arrays.engine.ArrayEngine`) as a :class:`System`."""
+
+    def __init__(self, flow):
+        import jax
+        import jax.numpy as jnp
+        from jax.experimental import sparse as jsp
+
+        from pyworkflow.arrays.model import autodiff_forces
+
+        eng = flow.engine
+        if not hasattr(eng, "_geom"):
+            raise ValueError("the minimum action method on the fluid needs path.engine = \"array\"")
+        g = flow.g
+        self.n, self.d = g.n, g.dim
+        n, d = self.n, self.d
+        ph = eng.physics
+        if ph.eta is None:
+            raise ValueError("the minimum action method needs friction (fluid.eta): the noise is the friction's")
+        I, J, DX, W, G1 = eng._geom[:5]
+        self._I, self._J = np.asarray(I), np.asarray(J)
+        self._dx = np.asarray(DX)
+        self._g1 = np.asarray(G1)
+        self._w = np.asarray(W)
+        self._w0 = None
+        eps = float(eng._eps)
+        self.B = g.B.tocsc()
+        self.Q = [Qa.tocsr() for Qa in g.Q]
+        self._Blu = spla.splu(self.B)
+        self._BTlu = spla.splu(self.B.T.tocsc())
+        Bj = jsp.BCOO.from_scipy_sparse(g.B.tocoo())
+        Qj = [jsp.BCOO.from_scipy_sparse(Qa.tocoo()) for Qa in g.Q]
+        QTj = [jsp.BCOO.from_scipy_sparse(Qa.T.tocoo()) for Qa in g.Q]
+        chemical = flow.chemical
+        acc = None if eng.forcing is None else jnp.asarray(eng._acc)
+        forces = autodiff_forces(ph, n)
+        seg = jax.ops.segment_sum
+        (ev, el), (r1, r2) = ph.eta, ph.etarho
+        beta = d + 2.0
+        from pyworkflow.arrays.model import kernel_functions
+
+        w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
+        Ij, Jj, DXj, Wj, G1j = (jnp.asarray(a) for a in (I, J, DX, W, G1))
+
+        def gamma(m):
+            rho = m * w0 + seg(m[Jj] * Wj, Ij, n) + seg(m[Ij] * Wj, Jj, n)
+            eta = jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
+            return m[Ij] * m[Jj] * G1j / (rho[Ij] * rho[Jj]) * 0.5 * (eta[Ij] + eta[Jj])
+
+        def friction(m, v):  # -R(m) v, (n, d)
+            vij = v[Ij] - v[Jj]
+            evr = jnp.sum(DXj * vij, axis=1) / jnp.sum(DXj * DXj, axis=1)
+            fd = -gamma(m)[:, None] * (vij + beta * evr[:, None] * DXj)
+            return seg(fd, Ij, n) - seg(fd, Jj, n)
+
+        def drift(m, p):  # b_P (n d,)
+            P = p.reshape(n, d)
+            _, fc, mu = forces(m, DXj, Ij, Jj, eps)
+            if chemical:  # F^mu = m Q^T mu (pyworkflow.fixedpos.flow.Flow.chemical_force)
+                fc = m[:, None] * jnp.stack([QTj[a] @ mu for a in range(d)], axis=1)
+            if acc is not None:
+                fc = fc + m[:, None] * acc
+            v = P / m[:, None]
+            f = fc + friction(m, v)
+            out = jnp.stack([Bj @ f[:, a] for a in range(d)], axis=1)
+            for b in range(d):
+                out = out - jnp.stack([Qj[b] @ (P[:, a] * v[:, b]) for a in range(d)], axis=1)
+            return out.reshape(-1)
+
+        def power(m, u):  # u^T R(m) u
+            return -jnp.sum(u * friction(m, u))
+
+        self._drift = jax.jit(jax.vmap(drift))
+        self._vjp = jax.jit(jax.vmap(lambda m, p, w: jax.vjp(drift, m, p)[1](w)))
+        self._qgrad = jax.jit(jax.vmap(jax.grad(power, argnums=0)))
+        self._gamma = jax.jit(gamma)
+        self._friction = jax.jit(jax.vmap(friction))
+        self._ref = None
+        self.evaluations = 0
+
+    # -- the mass equation -------------------------------------------------------
+    def C(self, P):
+        K = len(P)
+        Pr = P.reshape(K, self.n, self.d)
+        return -sum((self.Q[b] @ Pr[:, :, b].T).T for b in range(self.d))
+
+    def CT(self, Y):
+        return -np.stack([(self.Q[b].T @ Y.T).T for b in range(self.d)], axis=2).reshape(len(Y), -1)
+
+    # -- drift -------------------------------------------------------------------
+    def f(self, Q, P):
+        if not np.all(Q > 0):
+            raise Infeasible("a cell mass of the path is not positive")
+        self.evaluations += len(Q)
+        out = np.asarray(self._drift(Q, P))
+        if not np.all(np.isfinite(out)):
+            raise Infeasible("the drift is not finite (a density not positive)")
+        return out
+
+    def f_vjp(self, Q, P, W):
+        gm, gp = self._vjp(Q, P, W)
+        return np.asarray(gm), np.asarray(gp)
+
+    def project_p(self, G):
+        """G (K, N d) with each image's total momentum component removed."""
+        Gr = G.reshape(len(G), self.n, self.d)
+        return (Gr - Gr.mean(axis=1, keepdims=True)).reshape(len(G), -1)
+
+    # -- metric ------------------------------------------------------------------
+    def friction_matrix(self, m):
+        """R(m) (N d x N d, sparse) with R v = -ff(v): per pair gamma (I + beta e e^T)
+        on the (i, i), (j, j) blocks and minus it on (i, j), (j, i)."""
+        n, d = self.n, self.d
+        gam = np.asarray(self._gamma(m))
+        e = self._dx / np.linalg.norm(self._dx, axis=1)[:, None]
+        T = gam[:, None, None] * (np.eye(d)[None] + (d + 2.0) * e[:, :, None] * e[:, None, :])
+        a, b = np.meshgrid(np.arange(d), np.arange(d), indexing="ij")
+        rows, cols, vals = [], [], []
+        for (r, c, s) in ((self._I, self._I, 1.0), (self._J, self._J, 1.0),
+                          (self._I, self._J, -1.0), (self._J, self._I, -1.0)):
+            rows.append((r[:, None, None] * d + a[None]).ravel())
+            cols.append((c[:, None, None] * d + b[None]).ravel())
+            vals.append(s * T.ravel())
+        return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(n * d, n * d))
+
+    def reference(self, m):
+        """Factorize R(m) (one particle grounded): the preconditioner of every later
+        solve (R depends on the masses only through gamma ~ m_i m_j / (rho_i rho_j) and
+        eta(rho): measured 7 % between a vapor and a droplet image of shear-2d)."""
+        d = self.d
+        self._ref = spla.splu(self.friction_matrix(m)[d:, d:].tocsc(), permc_spec="MMD_AT_PLUS_A",
+                              options=dict(SymmetricMode=True))
+
+    def _precondition(self, X):
+        """The reference R^+ applied to each row of X (K, N d), rows of zero total."""
+        n, d = self.n, self.d
+        Y = np.zeros_like(X)
+        for k in range(len(X)):
+            Y[k, d:] = self._ref.solve(X[k, d:])
+        return self.project_p(Y)
+
+    def _apply_R(self, Q, X):
+        """R(q_k) x_k for each row (velocities (K, N d) -> forces), batched in JAX."""
+        K = len(Q)
+        return -np.asarray(self._friction(Q, X.reshape(K, self.n, self.d))).reshape(K, -1)
+
+    def solve(self, Q, Xi, rtol: float = 1e-10, maxiter: int = 200):
+        """a(q)^- xi = B^-T R^+ B^-1 xi per row, R^+ by conjugate gradients preconditioned
+        with the reference factorization (:meth:`reference`, made at the first call),
+        all rows together; relative residual ``rtol``."""
+        n, d = self.n, self.d
+        if getattr(self, "_ref", None) is None:
+            self.reference(Q[0])
+        K = len(Q)
+        Xp = np.stack([self._Blu.solve(Xi[k].reshape(n, d)) for k in range(K)]).reshape(K, -1)
+        Xp = self.project_p(Xp)  # the particle noise B^-1 xi, on zero total
+        bn = np.maximum(np.linalg.norm(Xp, axis=1), 1e-300)
+        Y = self._precondition(Xp)
+        Rr = Xp - self._apply_R(Q, Y)
+        Z = self._precondition(Rr)
+        D = Z.copy()
+        rz = np.einsum("ki,ki->k", Rr, Z)
+        for it in range(maxiter):
+            act = np.linalg.norm(Rr, axis=1) > rtol * bn  # rows still iterating
+            if not np.any(act):
+                break
+            AD = np.zeros_like(D)
+            AD[act] = self._apply_R(Q[act], D[act])
+            dad = np.einsum("ki,ki->k", D, AD)
+            alpha = np.where(act, rz / np.where(act, dad, 1.0), 0.0)
+            Y += alpha[:, None] * D
+            Rr -= alpha[:, None] * AD
+            Z = self._precondition(Rr)
+            rz_new = np.einsum("ki,ki->k", Rr, Z)
+            D = np.where(act[:, None], Z + (rz_new / np.where(act, rz, 1.0))[:, None] * D, D)
+            rz = np.where(act, rz_new, rz)
+        else:
+            worst = float(np.max(np.linalg.norm(Rr, axis=1) / bn))
+            raise Infeasible(f"CG for the noise metric did not reach {rtol} in {maxiter} iterations "
+                               f"(relative residual {worst:.1e})")
+        self.cg_iterations = it
+        Y = self.project_p(Y).reshape(K, n, d)  # R^+ B^-1 xi
+        return np.stack([self._BTlu.solve(Y[k]).ravel() for k in range(K)])
+
+    def quad_grad(self, Q, Y):
+        U = np.stack([self.B.T @ Y[k].reshape(self.n, self.d) for k in range(len(Y))])
+        return np.asarray(self._qgrad(Q, U))
+
+    def weights(self, nq, np_):
+        return np.ones(nq), np.ones(np_)
