@@ -13,6 +13,12 @@
      F_i += -c_ij eta_ij [ v_ij + (d+2) e_ij (e_ij . v_ij) ],
      c_ij = m_i m_j (-W'(r)/r) / (rho_i rho_j),
    and pair noise that satisfies fluctuation-dissipation for it.
+   Walls ('pair_coeff I I solid', 'pair_coeff I J wall eps_w'): the masses of solid
+   atoms s count in the density and gradient of fluid atoms (rho_i, g_i above run over
+   fluid and solid j), solid atoms carry no free energy of their own (a_s = h_s = 0),
+   and each fluid-solid pair adds eps_w m_i m_s W(r_is), i.e. sum_i m_i eps_w psi_i
+   with psi_i = sum_s m_s W(r_is); fluid-solid pairs have the friction and noise of
+   fluid pairs (with the fluid's eta), solid-solid pairs no force at all.
 
    Two-pass many-body compute in the shape of pair eam:
      forward comm of masses -> pass 1 (rho, g) -> reverse comm (newton on)
@@ -106,6 +112,9 @@ PairSPHKorteweg::~PairSPHKorteweg()
   if (allocated) {
     memory->destroy(setflag);
     memory->destroy(cutsq);
+    memory->destroy(solidflag);
+    memory->destroy(epsw);
+    memory->destroy(wallset);
   }
   // the internal fixes go with the style that made them (modify outlives force)
   if (modify) {
@@ -409,6 +418,8 @@ void PairSPHKorteweg::compute_passes(int nthreads)
 {
   const int nall = atom->nlocal + atom->nghost;
   const int newton = force->newton_pair;
+  // per-atom energies of wall pairs are written to both atoms of a pair: one thread
+  if (wall_flag && eflag_atom) nthreads = 1;
   grow_thread_buffers(nthreads, nall);
   std::vector<Accum> acc(nthreads);
   for (int t = 0; t < nthreads; t++) acc[t] = thread_accum(t);
@@ -431,6 +442,13 @@ void PairSPHKorteweg::compute_passes(int nthreads)
   // pass 2
   zero_outputs(nall);
   pass_forces(nthreads, acc);
+  if (wall_flag) {
+    // the fluid-solid pair energies eps_w m_i m_s W (pass 2), in thread order
+    double ewall = 0.0;
+    for (int t = 0; t < nthreads; t++) ewall += acc[t].ewall;
+    if (eflag_global) eng_vdwl += ewall;
+    energy_last += ewall;
+  }
   if (vflag_global)
     for (int t = 0; t < nthreads; t++)
       for (int k = 0; k < 6; k++) virial[k] += acc[t].virial[k];
@@ -670,23 +688,30 @@ void PairSPHKorteweg::density_range(int iifrom, int iito, Accum &acc)
   int **firstneigh = list->firstneigh;
   double *arho = acc.rho;
   double(*agrad)[3] = acc.grad;
+  const int *atype = atom->type;
 
   for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
     const double xi = x[i][0], yi = x[i][1], zi = x[i][2];
     const double mi = mass[i];
     double ri = mi * w0, gx = 0.0, gy = 0.0, gz = 0.0;
+    // walls: a fluid atom sums fluid and solid masses, a solid atom solid masses only
+    // (its own density, for the friction with the fluid)
+    const int si = wall_flag ? solid_t[atype[i]] : 0;
 
     // one pair (i, j) within the cutoff with kernel value w
     auto add = [&](int j, double w, double dx, double dy, double dz, double rsq) {
       const double mj = mass[j];
       double dw, g2;    // grad W(r_i - r_j) = -dw * (x_i - x_j)
       kern.derivs(rsq, w, dw, g2);
-      ri += mj * w;
-      gx -= mj * dw * dx;
-      gy -= mj * dw * dy;
-      gz -= mj * dw * dz;
-      if (newton || j < nlocal) {
+      const int sj = wall_flag ? solid_t[atype[j]] : 0;
+      if (!si || sj) {
+        ri += mj * w;
+        gx -= mj * dw * dx;
+        gy -= mj * dw * dy;
+        gz -= mj * dw * dz;
+      }
+      if ((newton || j < nlocal) && (!sj || si)) {
         arho[j] += mi * w;
         agrad[j][0] += mi * dw * dx;
         agrad[j][1] += mi * dw * dy;
@@ -770,7 +795,7 @@ void PairSPHKorteweg::check_densities()
     if (!(r > 0.0))
       error->one(FLERR, "Pair sph/korteweg: density {} of atom {} is not positive (mass {})", r,
                  atom->tag[i], mass[i]);
-    if (fe.model == Model::VDW && fe.b * r >= 1.0)
+    if (fe.model == Model::VDW && fe.b * r >= 1.0 && !(wall_flag && solid_t[atom->type[i]]))
       error->one(FLERR,
                  "Pair sph/korteweg: density {} of atom {} reaches the van der Waals "
                  "limit 1/b = {}",
@@ -793,6 +818,16 @@ void PairSPHKorteweg::coefficients_range(int iifrom, int iito, Accum &acc)
   for (int ii = iifrom; ii < iito; ii++) {
     const int i = ilist[ii];
     const double r = rho[i];
+    if (wall_flag && solid_t[atom->type[i]]) {
+      // a solid atom has no free energy: no a_s, h_s, mu_s part, energy 0
+      acoef[i] = 0.0;
+      hvec[i][0] = hvec[i][1] = hvec[i][2] = 0.0;
+      mudir[i] = 0.0;
+      if (fric) eta_at[i] = 0.0;    // fluid-solid pairs use the fluid's eta
+      rho_out[i] = r;
+      if (arho) arho[i] = r;
+      continue;
+    }
     double df;
     const double f = fe.eval(r, df) - pb;    // background pressure: f - P0, p + P0
     const double p = r * df - f;
@@ -981,6 +1016,11 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
   double(*va)[6] = acc.vatom;
   const int vglobal = vflag_global, vatomf = vflag_atom && va;
   double vir[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+  const int walls = wall_flag;
+  const int *atype = atom->type;
+  const int nt1 = atom->ntypes + 1;
+  const int eatomf = eflag_atom && eatom;
+  double ewall = 0.0;
 
   // friction tensor alpha I + beta e e with alpha = 1, beta = d + 2 (see doc)
   const double alpha = 1.0, beta = dim + 2.0;
@@ -1008,10 +1048,20 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
     double fdxi = 0.0, fdyi = 0.0, fdzi = 0.0;
     double mui = 0.0;
     const bigint kend = pair_last[ii];
+    const int ti = atype[i];
+    const int si = walls ? solid_t[ti] : 0;
 
     // the pairs of atom i within the cutoff and their kernel values, from pass 1
     for (bigint k = pair_first[ii]; k < kend; k++) {
       const int j = pair_j[k];
+      // walls: solid-solid pairs have no force; a fluid-solid pair has eps_w
+      int sj = 0;
+      double epsij = 0.0;
+      if (walls) {
+        sj = solid_t[atype[j]];
+        if (si && sj) continue;
+        if (si || sj) epsij = epst[ti * nt1 + atype[j]];
+      }
       const double dx = xi - x[j][0], dy = yi - x[j][1], dz = zi - x[j][2];
       const double rsq = dx * dx + dy * dy + dz * dz;
       const double w = pair_w[k];
@@ -1029,6 +1079,21 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
       const double rdu = dx * ux + dy * uy + dz * uz;
       double cr = cu * (ai * mj + acoef[j] * mi) - g2 * rdu;
       if (STAB) cr += cu * (ali + bcoef[j]);
+      if (epsij != 0.0) {
+        // the wall energy eps_w m_i m_j W(r): force eps_w m_i m_j (-W'/r) r on i
+        const double emm = epsij * mi * mj;
+        cr += cu * emm;
+        const double e = emm * w;
+        ewall += NEWTON || j < nlocal ? e : 0.5 * e;
+        if (eatomf) {
+          eatom[i] += 0.5 * e;
+          if (jown) eatom[j] += 0.5 * e;
+        }
+        if (SPLIT) {    // d/dm_i and d/dm_j of eps_w m_i m_j W
+          mui += epsij * mj * w;
+          if (jown) amu[j] += epsij * mi * w;
+        }
+      }
       const double fcx = cr * dx + cu * ux;
       const double fcy = cr * dy + cu * uy;
       const double fcz = cr * dz + cu * uz;
@@ -1041,7 +1106,9 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
 
       if (FRICTION) {
         // gamma = c_ij eta_ij, c_ij = m_i m_j (-W'/r) / (rho_i rho_j), -W'/r = g1
-        const double gam = mi * mj * cu / (rhoi * rho[j]) * 0.5 * (etai + eta_at[j]);
+        // (fluid-solid: the fluid's eta; the solid's rho is its own, of solid atoms)
+        const double gam = si == sj ? mi * mj * cu / (rhoi * rho[j]) * 0.5 * (etai + eta_at[j])
+                                    : mi * mj * cu / (rhoi * rho[j]) * (si ? eta_at[j] : etai);
         const double vx = v[i][0] - v[j][0], vy = v[i][1] - v[j][1], vz = v[i][2] - v[j][2];
         const double evr = rsq > 0.0 ? (dx * vx + dy * vy + dz * vz) / rsq : 0.0;
         const double fdx = -gam * (alpha * vx + beta * evr * dx);
@@ -1105,6 +1172,7 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
     }
   }
   for (int k = 0; k < 6; k++) acc.virial[k] += vir[k];
+  acc.ewall += ewall;
 }
 
 /* ----------------------------------------------------------------------
@@ -1430,32 +1498,104 @@ void PairSPHKorteweg::allocate()
   const int n = atom->ntypes + 1;
   memory->create(setflag, n, n, "pair:setflag");
   memory->create(cutsq, n, n, "pair:cutsq");
-  for (int i = 0; i < n; i++)
-    for (int j = 0; j < n; j++) setflag[i][j] = 0;
+  memory->create(solidflag, n, "pair:solidflag");
+  memory->create(epsw, n, n, "pair:epsw");
+  memory->create(wallset, n, n, "pair:wallset");
+  for (int i = 0; i < n; i++) {
+    solidflag[i] = 0;
+    for (int j = 0; j < n; j++) {
+      setflag[i][j] = 0;
+      epsw[i][j] = 0.0;
+      wallset[i][j] = 0;
+    }
+  }
 }
 
 /* ----------------------------------------------------------------------
-   pair_coeff I J   (no values: the parameters are those of pair_style;
-   I, J may be ranges or * as in every LAMMPS pair style)
+   pair_coeff I J                 the types (pairs) this style covers, fluid by default
+   pair_coeff I I solid           types I are solid (wall particles, frozen by the user)
+   pair_coeff I J wall eps_w      the wetting strength of the fluid-solid pairs I J
+   (I, J may be ranges or * as in every LAMMPS pair style; the bulk parameters are
+   those of pair_style; a fluid-solid pair without 'wall' has eps_w = 0)
 ------------------------------------------------------------------------- */
 
 void PairSPHKorteweg::coeff(int narg, char **arg)
 {
-  if (narg != 2)
-    error->all(FLERR, "Pair style sph/korteweg takes 'pair_coeff I J' with no other values "
-                      "(all parameters are in pair_style)");
+  const char *usage = "use 'pair_coeff I J', 'pair_coeff I I solid' or 'pair_coeff I J wall eps_w'";
+  if (narg < 2) error->all(FLERR, "Pair style sph/korteweg: pair_coeff needs two types ({})", usage);
+  int role = 0;    // 0: plain, 1: solid, 2: wall
+  double eps = 0.0;
+  if (narg > 2) {
+    const std::string kw = arg[2];
+    if (kw == "solid") {
+      if (narg != 3)
+        error->all(FLERR, "Pair style sph/korteweg: 'pair_coeff {} {} solid' takes no value, got '{}'",
+                   arg[0], arg[1], arg[3]);
+      role = 1;
+    } else if (kw == "wall") {
+      if (narg != 4)
+        error->all(FLERR, "Pair style sph/korteweg: 'pair_coeff {} {} wall eps_w' takes one value, "
+                          "got {}", arg[0], arg[1], narg - 3);
+      eps = utils::numeric(FLERR, arg[3], false, lmp);
+      if (!std::isfinite(eps))
+        error->all(FLERR, "Pair style sph/korteweg: wall eps_w = {} must be a finite number", arg[3]);
+      role = 2;
+    } else
+      error->all(FLERR, "Pair style sph/korteweg: unknown pair_coeff keyword '{}' ({}; all bulk "
+                        "parameters are in pair_style)", kw, usage);
+  }
   if (!allocated) allocate();
   int ilo, ihi, jlo, jhi;
   utils::bounds(FLERR, arg[0], 1, atom->ntypes, ilo, ihi, error);
   utils::bounds(FLERR, arg[1], 1, atom->ntypes, jlo, jhi, error);
+  if (role == 1 && (ilo != jlo || ihi != jhi))
+    error->all(FLERR, "Pair style sph/korteweg: 'solid' declares types: give the same types twice, "
+                      "'pair_coeff I I solid' (got {} {})", arg[0], arg[1]);
+  if (role == 1)
+    for (int i = ilo; i <= ihi; i++) solidflag[i] = 1;
   int count = 0;
   for (int i = ilo; i <= ihi; i++)
     for (int j = (jlo > i ? jlo : i); j <= jhi; j++) {
       setflag[i][j] = 1;
+      if (role == 2) {
+        epsw[i][j] = epsw[j][i] = eps;
+        wallset[i][j] = wallset[j][i] = 1;
+      }
       count++;
     }
   if (count == 0) error->all(FLERR, "Pair style sph/korteweg: pair_coeff {} {} sets no pair", arg[0], arg[1]);
   make_storage();
+}
+
+/* ----------------------------------------------------------------------
+   walls: the per-type tables of the loops, and the checks of the wall settings
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::init_walls()
+{
+  const int nt = atom->ntypes, nt1 = nt + 1;
+  solid_t.assign(nt1, 0);
+  epst.assign((size_t) nt1 * nt1, 0.0);
+  wall_flag = 0;
+  if (!allocated) return;
+  for (int t = 1; t <= nt; t++)
+    if (solidflag[t]) {
+      solid_t[t] = 1;
+      wall_flag = 1;
+    }
+  for (int i = 1; i <= nt; i++)
+    for (int j = i; j <= nt; j++) {
+      if (!wallset[i][j]) continue;
+      if (solidflag[i] == solidflag[j])
+        error->all(FLERR, "Pair style sph/korteweg: 'pair_coeff {} {} wall {}' needs one fluid and "
+                          "one solid type, but types {} and {} are both {} (declare the wall type "
+                          "with 'pair_coeff J J solid')", i, j, epsw[i][j], i, j,
+                   solidflag[i] ? "solid" : "fluid");
+      epst[i * nt1 + j] = epst[j * nt1 + i] = epsw[i][j];
+    }
+  if (wall_flag && stab > 0.0)
+    error->all(FLERR, "Pair style sph/korteweg: 'stabilize {}' with a solid type is not supported "
+                      "yet (its number density would count the wall)", stab);
 }
 
 /* ---------------------------------------------------------------------- */
@@ -1484,6 +1624,7 @@ void PairSPHKorteweg::init_style()
   if (comm->me == 0 && (offset_flag || tail_flag))
     error->warning(FLERR, "Pair style sph/korteweg: pair_modify shift and tail have no effect");
 
+  init_walls();
   pairuse_n = atom->ntypes + 1;
   pairuse.assign((size_t) pairuse_n * pairuse_n, 0);    // set by init_one
   all_pairs = -1;
@@ -1559,6 +1700,13 @@ void PairSPHKorteweg::write_restart(FILE *fp)
   write_restart_settings(fp);
   for (int i = 1; i <= atom->ntypes; i++)
     for (int j = i; j <= atom->ntypes; j++) fwrite(&setflag[i][j], sizeof(int), 1, fp);
+  // layout 4: the wall settings
+  for (int i = 1; i <= atom->ntypes; i++) fwrite(&solidflag[i], sizeof(int), 1, fp);
+  for (int i = 1; i <= atom->ntypes; i++)
+    for (int j = i; j <= atom->ntypes; j++) {
+      fwrite(&wallset[i][j], sizeof(int), 1, fp);
+      fwrite(&epsw[i][j], sizeof(double), 1, fp);
+    }
 }
 
 void PairSPHKorteweg::read_restart(FILE *fp)
@@ -1571,13 +1719,32 @@ void PairSPHKorteweg::read_restart(FILE *fp)
       if (me == 0) utils::sfread(FLERR, &setflag[i][j], sizeof(int), 1, fp, nullptr, error);
       MPI_Bcast(&setflag[i][j], 1, MPI_INT, 0, world);
     }
+  if (restart_layout >= 4) {
+    for (int i = 1; i <= atom->ntypes; i++) {
+      if (me == 0) utils::sfread(FLERR, &solidflag[i], sizeof(int), 1, fp, nullptr, error);
+      MPI_Bcast(&solidflag[i], 1, MPI_INT, 0, world);
+    }
+    for (int i = 1; i <= atom->ntypes; i++)
+      for (int j = i; j <= atom->ntypes; j++) {
+        if (me == 0) {
+          utils::sfread(FLERR, &wallset[i][j], sizeof(int), 1, fp, nullptr, error);
+          utils::sfread(FLERR, &epsw[i][j], sizeof(double), 1, fp, nullptr, error);
+        }
+        MPI_Bcast(&wallset[i][j], 1, MPI_INT, 0, world);
+        MPI_Bcast(&epsw[i][j], 1, MPI_DOUBLE, 0, world);
+        wallset[j][i] = wallset[i][j];
+        epsw[j][i] = epsw[i][j];
+      }
+  }
   make_storage();
 }
 
 void PairSPHKorteweg::write_restart_settings(FILE *fp)
 {
   // layout version, then the doubles and the ints in a fixed order
-  const int version = 3;    // 2: + stabilize (d[13]); 3: + temp T, noise epoch and step
+  // 2: + stabilize (d[13]); 3: + temp T, noise epoch and step; 4: + the wall settings
+  // (after the setflags, write_restart)
+  const int version = 4;
   const double d[14] = {sigma, kappa, cut_global, fe.A,      fe.rv,     fe.rl, fe.kT,
                         fe.a,  fe.b,  kT,         visc.eta1, visc.eta2, pb,    stab};
   const double dv[3] = {visc.r1, visc.r2, visc.etamin};
@@ -1605,7 +1772,7 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
   bigint last = -1;
   if (comm->me == 0) {
     utils::sfread(FLERR, &version, sizeof(int), 1, fp, nullptr, error);
-    if (version < 1 || version > 3)
+    if (version < 1 || version > 4)
       error->one(FLERR, "Pair sph/korteweg: restart settings of layout {} not understood",
                  version);
     utils::sfread(FLERR, d, sizeof(double), version == 1 ? 13 : 14, fp, nullptr, error);
@@ -1619,6 +1786,8 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
       utils::sfread(FLERR, &last, sizeof(bigint), 1, fp, nullptr, error);
     }
   }
+  MPI_Bcast(&version, 1, MPI_INT, 0, world);
+  restart_layout = version;
   MPI_Bcast(&tT, 1, MPI_DOUBLE, 0, world);
   MPI_Bcast(&epoch, 1, MPI_INT, 0, world);
   MPI_Bcast(&last, 1, MPI_LMP_BIGINT, 0, world);
@@ -1668,13 +1837,20 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
 
 void PairSPHKorteweg::write_data(FILE *fp)
 {
-  for (int i = 1; i <= atom->ntypes; i++) fprintf(fp, "%d\n", i);
+  for (int i = 1; i <= atom->ntypes; i++) fprintf(fp, solidflag[i] ? "%d solid\n" : "%d\n", i);
 }
 
 void PairSPHKorteweg::write_data_all(FILE *fp)
 {
   for (int i = 1; i <= atom->ntypes; i++)
-    for (int j = i; j <= atom->ntypes; j++) fprintf(fp, "%d %d\n", i, j);
+    for (int j = i; j <= atom->ntypes; j++) {
+      if (i == j && solidflag[i])
+        fprintf(fp, "%d %d solid\n", i, j);
+      else if (wallset[i][j])
+        fprintf(fp, "%d %d wall %.17g\n", i, j, epsw[i][j]);
+      else
+        fprintf(fp, "%d %d\n", i, j);
+    }
 }
 
 /* ---------------------------------------------------------------------- */

@@ -69,6 +69,7 @@ class PairSPHKorteweg : public Pair {
     double (*vatom)[6];       // per-atom virial (or nullptr)
     double virial[6];         // pass 2: global virial
     double energy;            // coefficients: F_h of the thread's atoms
+    double ewall;             // pass 2: wall energy eps_w m_i m_s W of the thread's pairs
   };
 
  protected:
@@ -115,6 +116,18 @@ class PairSPHKorteweg : public Pair {
   int pairuse_n = 0;    // ntypes + 1 (row length of pairuse)
   int all_pairs = -1;   // -1: not yet known for this run; 1: every listed pair is covered
   void check_type_pairs();
+
+  // walls ('pair_coeff I I solid', 'pair_coeff I J wall eps_w'; doc "Walls and wetting"):
+  // per type, set by coeff (allocate: ntypes + 1 entries, [1..ntypes] used)
+  int *solidflag = nullptr;     // type is solid (frozen wall particles)
+  double **epsw = nullptr;      // wetting strength eps_w of a fluid-solid type pair
+  int **wallset = nullptr;      // eps_w given by 'wall' for this pair
+  // the same, flattened for the loops (init_style): solid_t[t], epst[ti * nt1 + tj]
+  int wall_flag = 0;            // some type is solid: the wall terms are on
+  std::vector<char> solid_t;
+  std::vector<double> epst;
+  int restart_layout = 0;       // layout of the restart settings read (read_restart)
+  void init_walls();
   void noise_step();
   uint64_t noise_seed() const;
 

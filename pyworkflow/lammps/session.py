@@ -94,6 +94,10 @@ class ParticleSystem:
     timestep : LAMMPS timestep (time units); needed with noise.
     skin : neighbor skin (length).
     comm : optional mpi4py communicator for the instance (default: MPI_COMM_WORLD).
+    types : optional (N,) array of LAMMPS atom types (default: all 1); the box gets
+        max(types) types.
+    coeffs : extra ``pair_coeff`` commands issued after ``pair_coeff * *`` (e.g.
+        ``("pair_coeff 2 2 solid", "pair_coeff 1 2 wall -0.1")`` for a wall type).
     """
 
     box: tuple
@@ -107,6 +111,8 @@ class ParticleSystem:
     comm: object = None
     screen: bool = False
     sort: bool = True  # False keeps LAMMPS's local order = creation order (one rank)
+    types: np.ndarray | None = None
+    coeffs: tuple = ()
     lmp: lammps.lammps = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -119,6 +125,10 @@ class ParticleSystem:
         if d != self.dim:
             raise ValueError(f"positions have {d} columns, box has {self.dim} lengths")
         self.natoms = n
+        types = [1] * n if self.types is None else [int(t) for t in self.types]
+        if len(types) != n or min(types) < 1:
+            raise ValueError(f"types must be {n} positive integers")
+        ntypes = max(types)
         args = ["-log", "none", "-nocite"]
         if not self.screen:
             args += ["-screen", "none"]
@@ -138,8 +148,8 @@ class ParticleSystem:
             boundary p p p
             newton {'on' if self.newton else 'off'}
             region box block 0 {L[0]!r} 0 {L[1]!r} {zlo!r} {zhi!r}
-            create_box 1 box
-            mass 1 1.0
+            create_box {ntypes} box
+            mass * 1.0
             """
         )
         x3 = np.zeros((n, 3))
@@ -148,7 +158,7 @@ class ParticleSystem:
         if self.velocities is not None:
             v3[:, : self.dim] = self.velocities
         ids = list(range(1, n + 1))
-        created = self.lmp.create_atoms(n, ids, [1] * n, x3.ravel().tolist(), v3.ravel().tolist())
+        created = self.lmp.create_atoms(n, ids, types, x3.ravel().tolist(), v3.ravel().tolist())
         if created != n:
             raise RuntimeError(f"LAMMPS created {created} of {n} atoms (outside the box?)")
         self.lmp.commands_string(
@@ -165,6 +175,8 @@ class ParticleSystem:
         self.set_masses(self.masses)
         self.lmp.command(self.pair.command())
         self.lmp.command("pair_coeff * *")
+        for c in self.coeffs:
+            self.lmp.command(c)
 
     # -- per-atom data -------------------------------------------------------
     def _scatter(self, name, arr, count):
