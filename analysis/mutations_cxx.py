@@ -38,6 +38,25 @@ M = [
  ("noise-epoch-off", "lammps_plugin/pair_sph_korteweg.cpp",
   "    noise_epoch++;\n", "",
   ["tests/test_lammps_conventions.py::test_reset_timestep_draws_fresh_noise"]),
+ # walls (tests/test_wall_model.py)
+ ("wall-friction-off", "lammps_plugin/pair_sph_korteweg.cpp",
+  ": mi * mj * cu / (rhoi * rho[j]) * (si ? eta_at[j] : etai);", ": 0.0;",
+  ["tests/test_wall_model.py::test_wall_friction_is_no_slip_and_conserves_momentum"]),
+ ("wall-friction-mean-eta", "lammps_plugin/pair_sph_korteweg.cpp",
+  ": mi * mj * cu / (rhoi * rho[j]) * (si ? eta_at[j] : etai);", ": mi * mj * cu / (rhoi * rho[j]) * 0.5 * (etai + eta_at[j]);",
+  ["tests/test_wall_model.py::test_wall_friction_is_no_slip_and_conserves_momentum"]),
+ ("wall-wetting-sign", "lammps_plugin/pair_sph_korteweg.cpp",
+  "const double emm = epsij * mi * mj;", "const double emm = -epsij * mi * mj;",
+  ["tests/test_wall_model.py::test_wall_energy_matches_numpy"]),
+ ("wall-wetting-force-sign", "lammps_plugin/pair_sph_korteweg.cpp",
+  "cr += cu * emm;", "cr -= cu * emm;",
+  ["tests/test_wall_model.py::test_wall_forces_are_minus_gradient_of_energy"]),
+ ("wall-solid-not-in-density", "lammps_plugin/pair_sph_korteweg.cpp",
+  "      if (!si || sj) {\n", "      if (!sj) {\n",
+  ["tests/test_wall_model.py::test_wall_energy_matches_numpy"]),
+ ("wall-solid-gets-fluid-mass", "lammps_plugin/pair_sph_korteweg.cpp",
+  "if ((newton || j < nlocal) && (!sj || si)) {", "if (newton || j < nlocal) {",
+  ["tests/test_wall_model.py::test_wall_friction_is_no_slip_and_conserves_momentum"]),
 ]
 only = sys.argv[1:]
 res = []

@@ -1541,7 +1541,8 @@ void PairSPHKorteweg::coeff(int narg, char **arg)
         error->all(FLERR, "Pair style sph/korteweg: wall eps_w = {} must be a finite number", arg[3]);
       role = 2;
     } else
-      error->all(FLERR, "Pair style sph/korteweg: unknown pair_coeff keyword '{}' ({}; all bulk "
+      error->all(FLERR, "Pair style sph/korteweg: unknown pair_coeff keyword '{}': pair_coeff I J "
+                        "takes no other values than 'solid' or 'wall eps_w' ({}; all bulk "
                         "parameters are in pair_style)", kw, usage);
   }
   if (!allocated) allocate();
