@@ -10,6 +10,7 @@ lmp with the plugin).
 
 from __future__ import annotations
 
+import math
 import re
 import subprocess
 from pathlib import Path
@@ -26,6 +27,8 @@ SHORT = {
     "in.droplet2d-noise": dict(steps=60, every=20),
     "in.shear-vapor2d": dict(spin=40, avg=20, every=20),
     "in.shear-droplet2d": dict(steps=200, every=100),
+    "in.droplet-on-wall2d": dict(steps=300, every=100),
+    "in.droplet-on-wall2d-noise": dict(steps=300, every=100, kT=0.005),
 }
 
 
@@ -46,7 +49,8 @@ def run(tmp_path_factory):
 def checks(name, tmp_path):
     """{label: [numbers]} of the CHECK lines of a short run of ``name``; the label is the
     text before the first number (numbers inside a trailing parenthesis are dropped)."""
-    args = [str(LMP), "-in", str(ROOT / "inputs" / name), "-log", "log.lammps", "-screen", "none", "-nocite"]
+    script = name.replace("-noise", "") if name == "in.droplet-on-wall2d-noise" else name
+    args = [str(LMP), "-in", str(ROOT / "inputs" / script), "-log", "log.lammps", "-screen", "none", "-nocite"]
     for k, v in SHORT[name].items():
         args += ["-var", k, str(v)]
     p = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
@@ -133,3 +137,22 @@ def test_every_check_line_has_numbers(name, run):
     assert len(c) >= 3
     for label, vals in c.items():
         assert vals and all(v == v and abs(v) < 1e300 for v in vals), (label, vals)
+
+
+@pytest.mark.parametrize("name", ["in.droplet-on-wall2d", "in.droplet-on-wall2d-noise"])
+def test_droplet_on_wall(run, name):
+    """in.droplet-on-wall2d (the pair style's wall model: pair_coeff 2 2 solid, 1 2 wall
+    eps_w), 300 steps, without and with noise: every CHECK value finite (no NaN), the
+    frozen wall atoms did not move (displacement exactly 0), the droplet stays liquid (densest fluid > 2.7; measured 2.99 at step 300),
+    the fluid stays out of the wall rows (y >= 2) but for a fraction of the spacing
+    (lowest fluid y > 1.85: measured 2.009 without noise), and without noise H does not
+    increase."""
+    c = run(name)
+    for label, values in c.items():
+        assert values and all(math.isfinite(v) for v in values), (label, values)
+    assert c["wall displacement"] == [0.0]
+    assert c["densest fluid"][0] > 2.7
+    assert c["lowest fluid y"][0] > 1.85
+    if "noise" not in name:
+        h0, h1 = c["H(start) -> H(end)"][:2]
+        assert h1 <= h0

@@ -106,17 +106,23 @@ class PlanarWall:
 
     ``model``: a pyworkflow.physics.models.Model; ``kappa``; ``kernel``: the pair
     style's kernel (Kernel(dim, sigma, rc, taper)); ``rho_s``: the solid's density (the
-    wall atoms' mass per volume of their lattice cell).  ``length``: the domain beyond
-    the wall (default 12 interface widths + rc); ``h``: the grid step (default w/40)."""
+    wall atoms' mass per volume of their lattice cell).  ``pb``: the pair style's
+    background pressure P0 (f -> f - P0, p_c -> p_c + P0): it leaves the bulk and the
+    liquid-vapor tension unchanged but not the wall tensions (P0 int (1 - rho/n) dx: the
+    fluid's volume sum_i m_i/rho_i is smaller where the solid counts in rho_i).
+    ``length``: the domain beyond the wall (default 12 interface widths + rc); ``h``:
+    the grid step (default w/40)."""
 
-    def __init__(self, model, kappa, kernel: Kernel, rho_s, length=None, h=None):
+    def __init__(self, model, kappa, kernel: Kernel, rho_s, pb=0.0, length=None, h=None):
         if not rho_s > 0:
             raise ValueError(f"rho_s = {rho_s!r} must be > 0")
         self.model, self.kappa, self.kernel, self.rho_s = model, float(kappa), kernel, float(rho_s)
         w = model.width(kappa)
         self.length = float(length) if length is not None else 12.0 * w + kernel.rc
         self.h = float(h) if h is not None else w / 40.0
-        self.coex = model.coexistence()
+        self.pb = float(pb)
+        self.coex = dict(model.coexistence())
+        self.coex["p"] += self.pb
 
     # -- the discrete functional -----------------------------------------------------
     def _grid(self, wall):
@@ -139,7 +145,7 @@ class PlanarWall:
         n = (1.0 - chi) * rm + psi
         dn = (1.0 - chi) * dr + (self.rho_s - rm) * dchi
         q = rm / n
-        G = f.f(n) + 0.5 * self.kappa * dn * dn
+        G = f.f(n) - self.pb + 0.5 * self.kappa * dn * dn
         mu, p = self.coex["mu"], self.coex["p"]
         e = q * G + eps * rm * psi - mu * rm + p
         E = h * float(np.sum(e))
