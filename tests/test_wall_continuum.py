@@ -130,3 +130,14 @@ def test_contact_angle_out_of_range(theta):
     pw = PlanarWall(MODEL, KAPPA, KERNEL, 2.0)
     with pytest.raises(ValueError, match=r"contact_angle = .* strictly between 0 and 180"):
         pw.eps_for_angle(theta)
+
+
+def test_background_pressure_leaves_gamma_lv_and_wets_the_wall():
+    """pb: f -> f - P0 and p_c -> p_c + P0 cancel in the bulk and through a free
+    interface (rho/n = 1), not at the wall, where P0 int (1 - rho/n) dx favours the
+    denser phase: the eps_w = 0 wall wets with pb = 10 (the dynamics' value)."""
+    a = PlanarWall(MODEL, KAPPA, KERNEL, 2.0)
+    b = PlanarWall(MODEL, KAPPA, KERNEL, 2.0, pb=10.0)
+    assert b.gamma_lv() == pytest.approx(a.gamma_lv(), rel=1e-10)
+    assert b.contact_angle(0.0) < 45.0
+    assert b.eps_for_angle(90.0) > 1.0
