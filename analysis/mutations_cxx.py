@@ -57,6 +57,12 @@ M = [
  ("wall-solid-gets-fluid-mass", "lammps_plugin/pair_sph_korteweg.cpp",
   "if ((newton || j < nlocal) && (!sj || si)) {", "if (newton || j < nlocal) {",
   ["tests/test_wall_model.py::test_wall_friction_is_no_slip_and_conserves_momentum"]),
+ ("wall-stabilize-pair-kept", "lammps_plugin/pair_sph_korteweg.cpp",
+  "cr -= cu * (ci * mj + cj * mi);", "",
+  ["tests/test_wall_model.py::test_wall_forces_are_minus_gradient_of_energy"]),
+ ("wall-stabilize-psi-in-D", "lammps_plugin/pair_sph_korteweg.cpp",
+  "wall_flag ? m * n - (r - psiw[i]) : m * n - r;", "m * n - r;",
+  ["tests/test_wall_model.py::test_stabilize_with_a_wall_matches_numpy"]),
 ]
 only = sys.argv[1:]
 res = []

@@ -85,7 +85,7 @@ PairSPHKorteweg::PairSPHKorteweg(LAMMPS *lmp) : Pair(lmp)
 
   set_defaults();    // the pair_style settings; work arrays and state: initializers in the header
 
-  comm_forward = 6;
+  comm_forward = 7;    // COMM_COEF with stabilize and walls
   comm_reverse = 7;
 }
 
@@ -103,6 +103,8 @@ PairSPHKorteweg::~PairSPHKorteweg()
   memory->destroy(mudir);
   memory->destroy(numd);
   memory->destroy(bcoef);
+  memory->destroy(psiw);
+  memory->destroy(stabc);
   memory->destroy(pair_j);
   memory->destroy(pair_w);
   memory->destroy(pair_first);
@@ -181,6 +183,8 @@ void PairSPHKorteweg::grow_peratom()
     vec(mudir, "pair:mudir");
     vec(numd, "pair:numd");
     vec(bcoef, "pair:bcoef");    // 13 doubles per atom in all (memory_usage)
+    vec(psiw, "pair:psiw");      // walls with 'stabilize' (2 more)
+    vec(stabc, "pair:stabc");
   }
   make_storage();
   int flag, cols;
@@ -431,6 +435,7 @@ void PairSPHKorteweg::compute_passes(int nthreads)
     comm->reverse_comm(this, 4);
   }
   if (stab > 0.0 && !reuse_pairs) number_density();
+  if (stab > 0.0 && wall_flag) wall_psi();
 
   check_densities();
   const double energy = pass_coefficients(nthreads, acc);
@@ -766,12 +771,16 @@ void PairSPHKorteweg::number_density()
   const int newton = force->newton_pair;
   const int inum = list->inum;
   const int *ilist = list->ilist;
+  const int *type = atom->type;
   for (int i = 0; i < nall; i++) numd[i] = 0.0;
   for (int ii = 0; ii < inum; ii++) {
     const int i = ilist[ii];
     double ni = w0;
+    // walls: fluid pairs only (the penalty is on the fluid's mass modes)
+    const int si = wall_flag ? solid_t[type[i]] : 0;
     for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
       const int j = pair_j[k];
+      if (wall_flag && (si || solid_t[type[j]])) continue;
       ni += pair_w[k];
       if (newton || j < nlocal) numd[j] += pair_w[k];
     }
@@ -779,6 +788,40 @@ void PairSPHKorteweg::number_density()
   }
   if (newton) {
     comm_stage = COMM_NUMD;
+    comm->reverse_comm(this, 1);
+  }
+}
+
+/* ----------------------------------------------------------------------
+   walls with 'stabilize': psi_i = sum_s m_s W(r_is) of the fluid atoms (the solid part
+   of rho_i, which the penalty's D_i = m_i n_i - (rho_i - psi_i) leaves out), from the
+   pairs of pass 1; every call (the solid masses may change with the images)
+------------------------------------------------------------------------- */
+
+void PairSPHKorteweg::wall_psi()
+{
+  const int nlocal = atom->nlocal;
+  const int nall = nlocal + atom->nghost;
+  const int newton = force->newton_pair;
+  const int inum = list->inum;
+  const int *ilist = list->ilist;
+  const int *type = atom->type;
+  for (int i = 0; i < nall; i++) psiw[i] = 0.0;
+  for (int ii = 0; ii < inum; ii++) {
+    const int i = ilist[ii];
+    const int si = solid_t[type[i]];
+    for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
+      const int j = pair_j[k];
+      const int sj = solid_t[type[j]];
+      if (si == sj) continue;
+      if (!si)
+        psiw[i] += mass[j] * pair_w[k];
+      else if (newton || j < nlocal)
+        psiw[j] += mass[i] * pair_w[k];
+    }
+  }
+  if (newton) {
+    comm_stage = COMM_PSI;
     comm->reverse_comm(this, 1);
   }
 }
@@ -823,6 +866,7 @@ void PairSPHKorteweg::coefficients_range(int iifrom, int iito, Accum &acc)
       acoef[i] = 0.0;
       hvec[i][0] = hvec[i][1] = hvec[i][2] = 0.0;
       mudir[i] = 0.0;
+      if (stab > 0.0) bcoef[i] = stabc[i] = 0.0;
       if (fric) eta_at[i] = 0.0;    // fluid-solid pairs use the fluid's eta
       rho_out[i] = r;
       if (arho) arho[i] = r;
@@ -845,9 +889,11 @@ void PairSPHKorteweg::coefficients_range(int iifrom, int iito, Accum &acc)
       // (eps/2) D^2/n, D = m n - rho: dE/dm_i = eps D (explicit), dE/drho_i = -eps D/n
       // (joins a_i), dE/dn_i = eps (D m/n - D^2/(2 n^2)) = b_i (pair force term)
       const double n = numd[i];
-      const double D = m * n - r;
+      // walls: the fluid's own density rho_i - psi_i (n_i: fluid pairs only)
+      const double D = wall_flag ? m * n - (r - psiw[i]) : m * n - r;
       const double Dn = D / n;
       acoef[i] -= stab * Dn;
+      if (wall_flag) stabc[i] = -stab * Dn;
       bcoef[i] = stab * Dn * (m - 0.5 * Dn);
       mudir[i] += stab * D;
       phi += 0.5 * stab * D * Dn;
@@ -1078,7 +1124,20 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
       const double uz = mj * hiz - mi * hvec[j][2];
       const double rdu = dx * ux + dy * uy + dz * uz;
       double cr = cu * (ai * mj + acoef[j] * mi) - g2 * rdu;
-      if (STAB) cr += cu * (ali + bcoef[j]);
+      if (STAB) {
+        if (si == sj)
+          cr += cu * (ali + bcoef[j]);
+        else {
+          // fluid-solid: the penalty does not see the pair (n_i, rho_i - psi_i are fluid
+          // sums): take its c part out of the a-term (c_s = 0)
+          const double ci = stabc[i], cj = stabc[j];
+          cr -= cu * (ci * mj + cj * mi);
+          if (SPLIT) {
+            mui -= cj * w;
+            if (jown) amu[j] -= ci * w;
+          }
+        }
+      }
       if (epsij != 0.0) {
         // the wall energy eps_w m_i m_j W(r): force eps_w m_i m_j (-W'/r) r on i
         const double emm = epsij * mi * mj;
@@ -1594,9 +1653,6 @@ void PairSPHKorteweg::init_walls()
                    solidflag[i] ? "solid" : "fluid");
       epst[i * nt1 + j] = epst[j * nt1 + i] = epsw[i][j];
     }
-  if (wall_flag && stab > 0.0)
-    error->all(FLERR, "Pair style sph/korteweg: 'stabilize {}' with a solid type is not supported "
-                      "yet (its number density would count the wall)", stab);
 }
 
 /* ---------------------------------------------------------------------- */
@@ -1879,6 +1935,7 @@ int PairSPHKorteweg::pack_forward_comm(int n, int *list, double *buf, int /*pbc_
       buf[m++] = hvec[j][2];
       buf[m++] = rho[j];
       if (stab > 0.0) buf[m++] = bcoef[j];
+      if (stab > 0.0 && wall_flag) buf[m++] = stabc[j];
     }
   }
   return m;
@@ -1906,6 +1963,7 @@ void PairSPHKorteweg::unpack_forward_comm(int n, int first, double *buf)
       hvec[i][2] = buf[m++];
       rho[i] = buf[m++];
       if (stab > 0.0) bcoef[i] = buf[m++];
+      if (stab > 0.0 && wall_flag) stabc[i] = buf[m++];
       if (friction_flag) eta_at[i] = visc.eval(rho[i]);
       if (arho) arho[i] = rho[i];
     }
@@ -1925,6 +1983,8 @@ int PairSPHKorteweg::pack_reverse_comm(int n, int first, double *buf)
     }
   } else if (comm_stage == COMM_NUMD) {
     for (int i = first; i < last; i++) buf[m++] = numd[i];
+  } else if (comm_stage == COMM_PSI) {
+    for (int i = first; i < last; i++) buf[m++] = psiw[i];
   } else {
     for (int i = first; i < last; i++) {
       buf[m++] = fcons[i][0];
@@ -1952,6 +2012,8 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
     }
   } else if (comm_stage == COMM_NUMD) {
     for (int k = 0; k < n; k++) numd[list[k]] += buf[m++];
+  } else if (comm_stage == COMM_PSI) {
+    for (int k = 0; k < n; k++) psiw[list[k]] += buf[m++];
   } else {
     for (int k = 0; k < n; k++) {
       const int j = list[k];
@@ -1970,7 +2032,7 @@ void PairSPHKorteweg::unpack_reverse_comm(int n, int *list, double *buf)
 
 double PairSPHKorteweg::memory_usage()
 {
-  return (double) nmax * 13 * sizeof(double) +
+  return (double) nmax * 15 * sizeof(double) +
       (double) maxpair * (sizeof(int) + sizeof(double)) +
       (double) maxfirst * 2 * sizeof(bigint) +
       (double) NPER * nall_alloc * nthr_alloc * sizeof(double) + Pair::memory_usage();

@@ -127,6 +127,10 @@ class PairSPHKorteweg : public Pair {
   std::vector<char> solid_t;
   std::vector<double> epst;
   int restart_layout = 0;       // layout of the restart settings read (read_restart)
+  // 'stabilize' with walls: the penalty's n_i, rho_i over fluid pairs only (fluid atoms)
+  double *psiw = nullptr;       // psi_i = sum_s m_s W(r_is), the solid part of rho_i
+  double *stabc = nullptr;      // c_i = -eps D_i/n_i, the penalty's part of a_i
+  void wall_psi();
   void init_walls();
   void noise_step();
   uint64_t noise_seed() const;
@@ -168,8 +172,8 @@ class PairSPHKorteweg : public Pair {
   double *thr_buf = nullptr;
 
   int comm_stage;    // which quantities pack/unpack move
-  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL, COMM_NUMD };
-  int ncoef() const { return stab > 0.0 ? 6 : 5; }    // values per atom of COMM_COEF
+  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL, COMM_NUMD, COMM_PSI };
+  int ncoef() const { return stab > 0.0 ? (wall_flag ? 7 : 6) : 5; }    // values per atom of COMM_COEF
 
   // pair_style: the defaults, then the keywords by group, then the checks that
   // need all of them (SettingsArgs: the parse state, in the .cpp)

@@ -74,18 +74,22 @@ def fd_force(s, x, k, a):
 
 
 @pytest.mark.parametrize(
-    "dim,eps,newton,kernel",
+    "dim,eps,newton,kernel,stab",
     [
-        (2, -0.4, True, "tapered"),
-        (2, 0.3, False, "tapered"),
-        (2, -0.4, True, "gaussian"),
-        (3, -0.25, True, "tapered"),
-        (3, 0.5, False, "gaussian"),
+        (2, -0.4, True, "tapered", 0.0),
+        (2, 0.3, False, "tapered", 0.0),
+        (2, -0.4, True, "gaussian", 0.0),
+        (3, -0.25, True, "tapered", 0.0),
+        (3, 0.5, False, "gaussian", 0.0),
+        (2, -0.4, True, "tapered", 0.7),
+        (2, 0.3, False, "gaussian", 0.7),
+        (3, -0.25, True, "tapered", 0.5),
     ],
 )
-def test_wall_forces_are_minus_gradient_of_energy(dim, eps, newton, kernel):
-    """F = -dF_h/dr for fluid atoms near the wall and for the wall atoms themselves."""
-    s, x, m, solid = wall_system(dim, eps, seed=dim, newton=newton, kernel=kernel)
+def test_wall_forces_are_minus_gradient_of_energy(dim, eps, newton, kernel, stab):
+    """F = -dF_h/dr for fluid atoms near the wall and for the wall atoms themselves
+    (also with the 'stabilize' penalty, whose sums run over fluid pairs)."""
+    s, x, m, solid = wall_system(dim, eps, seed=dim, newton=newton, kernel=kernel, stabilize=stab)
     try:
         s.evaluate()
         f = s.forces()
@@ -106,10 +110,11 @@ def test_wall_forces_are_minus_gradient_of_energy(dim, eps, newton, kernel):
         s.close()
 
 
-def test_wall_chemical_potential_is_mass_derivative():
+@pytest.mark.parametrize("stab,newton", [(0.0, True), (0.7, True), (0.7, False)])
+def test_wall_chemical_potential_is_mass_derivative(stab, newton):
     """split yes: mu_k = dF_h/dm_k for fluid and wall atoms (the wall term eps_w m_i m_s W
-    in both)."""
-    s, x, m, solid = wall_system(2, -0.4, seed=5, split=True)
+    in both; with 'stabilize', its fluid-only sums)."""
+    s, x, m, solid = wall_system(2, -0.4, seed=5, split=True, stabilize=stab, newton=newton)
     try:
         s.evaluate()
         _, _, mu = s.split_forces()
@@ -131,9 +136,11 @@ def test_wall_chemical_potential_is_mass_derivative():
         s.close()
 
 
-def numpy_fh(box, x, m, solid, eps, rc, dim):
+def numpy_fh(box, x, m, solid, eps, rc, dim, stab=0.0):
     """F_h of the documentation with the cut Gaussian kernel, written out in numpy
-    (minimum image; the box is larger than 2 rc)."""
+    (minimum image; the box is larger than 2 rc); with stab, + (stab/2) sum_i D_i^2/n_i
+    over the fluid atoms, D_i = m_i n_i - rho^f_i with n_i and rho^f_i sums over fluid
+    atoms only."""
     d = x[:, None, :] - x[None, :, :]
     d -= np.asarray(box) * np.round(d / np.asarray(box))
     r2 = (d**2).sum(-1)
@@ -145,7 +152,12 @@ def numpy_fh(box, x, m, solid, eps, rc, dim):
     g = np.einsum("ijk,j->ik", gradW[fl], m)
     psi = W[fl][:, solid] @ m[solid]
     f = A * (rho - rv) ** 2 * (rho - rl) ** 2
-    return float(np.sum(m[fl] * (f / rho + KAPPA * (g**2).sum(1) / (2 * rho) + eps * psi))), psi
+    E = float(np.sum(m[fl] * (f / rho + KAPPA * (g**2).sum(1) / (2 * rho) + eps * psi)))
+    if stab:
+        n = W[fl][:, fl].sum(1)
+        D = m[fl] * n - W[fl][:, fl] @ m[fl]
+        E += 0.5 * stab * float(np.sum(D * D / n))
+    return E, psi
 
 
 @pytest.mark.parametrize("eps", [0.0, -0.35, 0.2])
@@ -359,14 +371,28 @@ def test_bad_wall_coefficients(cmds, message):
     L.close()
 
 
-def test_stabilize_with_a_wall_is_refused():
-    L = two_type_box()
-    L.command("pair_style sph/korteweg sigma 0.6 kappa 1.0 fe doublewell 0.5 1.0 3.0 stabilize 0.5")
-    L.command("pair_coeff * *")
-    L.command("pair_coeff 2 2 solid")
-    with pytest.raises(Exception, match=r"'stabilize 0.5' with a solid type is not supported"):
-        L.command("run 0")
-    L.close()
+@pytest.mark.parametrize("newton", [True, False])
+def test_stabilize_with_a_wall_matches_numpy(newton):
+    """'stabilize eps' with a wall: the penalty's n_i and rho_i are sums over fluid pairs
+    (the wall neither adds to nor removes from it): F_h equals its numpy form, and the
+    penalty vanishes for equal fluid masses whatever the solid's masses."""
+    dim = 2
+    box, x, m, types, solid = wall_config(dim, seed=9)
+    rc = 3 * SIGMA
+    for masses in (m, np.where(solid, m, 0.4)):
+        energies = []
+        for stab in (0.0, 0.8):
+            pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, kernel="gaussian", stabilize=stab)
+            with ParticleSystem(box, x, masses, pair, types=types, newton=newton,
+                                coeffs=("pair_coeff 2 2 solid", "pair_coeff 1 2 wall -0.3")) as s:
+                s.evaluate()
+                energies.append(s.energy())
+                assert energies[-1] == pytest.approx(numpy_fh(box, x, masses, solid, -0.3, rc, dim, stab)[0],
+                                                     rel=1e-12)
+        if masses is m:
+            assert energies[1] - energies[0] > 1e-3
+        else:
+            assert energies[1] - energies[0] == pytest.approx(0.0, abs=1e-12 * abs(energies[0]))
 
 
 def test_wall_settings_survive_restart_and_data_file(tmp_path):
