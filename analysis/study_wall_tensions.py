@@ -17,6 +17,22 @@ the middle rows of the liquid and of the vapor held).  The Young angle cos theta
 compared with pyworkflow.continuum.wall.PlanarWall for the same kernel and rho_s.
 
     .venv/bin/python analysis/study_wall_tensions.py [--dx 0.5] [--eps -0.69 0 0.68]
+
+Measured (rho_s = 2, P0 = 0, stabilize 0.16, 2D, tapered rc = 3 sigma, sigma = 1.2 dx;
+the continuum's eps_w = -0.69, 0, 0.68 are its 60, 90, 120 degrees at dx = 0.5):
+
+    dx     gamma_lv part (analytic 1.3333)   theta part / continuum (degrees)
+    0.5    1.3231                            63.5/60.0   92.8/90.0   122.6/120.2
+    0.25   1.3313                            78.2/75.4   93.4/90.0   108.5/104.5
+    0.125  1.3327                            86.0/82.7   94.0/90.0   101.7/97.1
+
+The particles follow the continuum's Young map to +3..4 degrees at every resolution: at
+eps_w = 0 the particle wall is not quite neutral (gamma_sl - gamma_sv = 0.06..0.09,
+where the local continuum gives 0), an offset that does not shrink with dx.  The wall
+field has the kernel's range, so at fixed eps_w the angle moves towards that offset as
+sigma shrinks: the eps_w of an angle must be computed for the run's sigma (as the map
+does).  Without stabilize the fixed-position minimum is not a tension (grid-scale
+mass oscillations: gamma_lv 0.44 at dx = 0.5).
 """
 
 from __future__ import annotations
@@ -70,6 +86,10 @@ def main(argv=None):
     ap.add_argument("--rho-s", type=float, default=2.0)
     ap.add_argument("--eps", type=float, nargs="+", default=[-0.69, 0.0, 0.68])
     ap.add_argument("--Ly", type=float, default=16.0)
+    ap.add_argument("--stabilize", type=float, default=0.16,
+                    help="the grid-scale mass penalty eps (default: the automatic value of the "
+                         "main scene droplet-2d-small, 0.158; without it the fixed-position "
+                         "minimum has grid-scale oscillations, see physics/stabilize.py)")
     a = ap.parse_args(argv)
     dx = a.dx
     sigma = 1.2 * dx
@@ -88,10 +108,10 @@ def main(argv=None):
     rho0 = np.where(np.abs(y - 0.5 * box[1]) < dx, RL, np.where(np.minimum(y, box[1] - y) < dx, RV, rho0))
     m0 = rho0 * dx * dx
     held = (np.abs(y - 0.5 * box[1]) < dx) | (np.minimum(y, box[1] - y) < dx)
-    with ParticleSystem(box, x, m0, PairSettings(sigma=sigma, kappa=KAPPA, split=True)) as s:
+    with ParticleSystem(box, x, m0, PairSettings(sigma=sigma, kappa=KAPPA, split=True, stabilize=a.stabilize)) as s:
         F, m, res = relax(s, m0, ~held)
     glv = F / (2 * box[0])
-    print(f"dx {dx}  sigma {sigma}  rc {rc}  rho_s {a.rho_s}")
+    print(f"dx {dx}  sigma {sigma}  rc {rc}  rho_s {a.rho_s}  stabilize {a.stabilize}")
     print(f"gamma_lv particles {glv:.6f}  continuum {pw.gamma_lv():.6f}  analytic {model.tension(KAPPA):.6f}"
           f"  ({res.nit} iterations, {time.time() - t0:.0f} s)")
 
@@ -106,7 +126,7 @@ def main(argv=None):
         for rb in (RV, RL):
             m0 = np.where(solid, a.rho_s, rb) * dx * dx
             coeffs = ("pair_coeff 2 2 solid", f"pair_coeff 1 2 wall {eps!r}")
-            with ParticleSystem(box, x, m0, PairSettings(sigma=sigma, kappa=KAPPA, split=True),
+            with ParticleSystem(box, x, m0, PairSettings(sigma=sigma, kappa=KAPPA, split=True, stabilize=a.stabilize),
                                 types=types, coeffs=coeffs) as s:
                 F, m, res = relax(s, m0, free)
             out.append(F / (2 * box[0]))
