@@ -156,3 +156,21 @@ def test_droplet_on_wall(run, name):
     if "noise" not in name:
         h0, h1 = c["H(start) -> H(end)"][:2]
         assert h1 <= h0
+
+
+def test_droplet_on_wall_omp_follows_serial(run, tmp_path):
+    """in.droplet-on-wall2d under -sf omp -pk omp 2 (the wall terms in the shared range
+    kernels, the wall energy summed per thread): the CHECK values of the serial run to
+    1e-9 relative after 300 steps (the trajectories agree to round-off)."""
+    serial = run("in.droplet-on-wall2d")
+    args = [str(LMP), "-in", str(ROOT / "inputs" / "in.droplet-on-wall2d"), "-log", "log.lammps",
+            "-screen", "none", "-nocite", "-sf", "omp", "-pk", "omp", "2"]
+    for k, v in SHORT["in.droplet-on-wall2d"].items():
+        args += ["-var", k, str(v)]
+    p = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    text = (tmp_path / "log.lammps").read_text()
+    assert p.returncode == 0, text[-2000:] + p.stderr
+    assert "sph/korteweg/omp" in text
+    line = re.search(r"^CHECK H\(start\) -> H\(end\)\s+(.+)$", text, re.M).group(1)
+    h = [float(v) for v in NUM.findall(line)[:2]]
+    assert h == pytest.approx(serial["H(start) -> H(end)"][:2], rel=1e-9)

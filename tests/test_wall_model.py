@@ -432,3 +432,27 @@ def test_wall_settings_survive_restart_and_data_file(tmp_path):
         L.command("run 0")
         assert L.get_thermo("pe") == pytest.approx(e0, rel=1e-12), how
         L.close()
+
+
+def test_walls_under_pair_hybrid_overlay():
+    """The wall settings pass through pair hybrid/overlay (pair_coeff I J sph/korteweg
+    solid | wall eps_w): energy and forces equal those of the plain style."""
+    box, x, m, types, solid = wall_config(2, seed=3)
+    coeffs = ("pair_coeff 2 2 solid", "pair_coeff 1 2 wall -0.3")
+    pair = PairSettings(sigma=SIGMA, kappa=KAPPA, fe=FE, eta=(1.0, 2.0))
+    out = []
+    for hybrid in (False, True):
+        with ParticleSystem(box, x, m, pair, types=types, coeffs=coeffs) as s:
+            if hybrid:
+                s.lmp.commands_string(
+                    pair.command().replace("pair_style sph/korteweg", "pair_style hybrid/overlay sph/korteweg")
+                    + " lj/cut 1.0\n"
+                    "pair_coeff * * sph/korteweg\n"
+                    "pair_coeff 2 2 sph/korteweg solid\n"
+                    "pair_coeff 1 2 sph/korteweg wall -0.3\n"
+                    "pair_coeff * * lj/cut 0.0 0.5\n"
+                )
+            s.evaluate()
+            out.append((s.energy(), s.forces()))
+    assert out[1][0] == pytest.approx(out[0][0], rel=1e-14)
+    assert np.abs(out[1][1] - out[0][1]).max() <= 1e-13 * np.abs(out[0][1]).max()
