@@ -456,3 +456,40 @@ def test_walls_under_pair_hybrid_overlay():
             out.append((s.energy(), s.forces()))
     assert out[1][0] == pytest.approx(out[0][0], rel=1e-14)
     assert np.abs(out[1][1] - out[0][1]).max() <= 1e-13 * np.abs(out[0][1]).max()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_walls_agree_over_newton_and_ranks(tmp_path, dim):
+    """Walls with friction, noise, stabilize and split: newton on/off and 1 or 2 MPI
+    ranks give the same energy, forces, split parts, per-atom energies and densities
+    to 1e-10 relative (the ghost communication of the solid's density share, psi and the
+    penalty's c_i; the decompositions only reorder sums, ~1e-14)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    box, x, m, types, solid = wall_config(dim, seed=6)
+    v = np.random.default_rng(2).normal(0, 0.1, x.shape)
+    v[solid] = 0.0
+    here = os.path.dirname(os.path.abspath(__file__))
+    base = dict(sigma=SIGMA, kappa=KAPPA, eta=[1.0, 3.0], kT=0.05, seed=91, split=True, stabilize=0.4,
+                coeffs=["pair_coeff 2 2 solid", "pair_coeff 1 2 wall -0.3"])
+    res = {}
+    for tag, newton, nprocs in (("on1", True, 1), ("off1", False, 1), ("on2", True, 2), ("off2", False, 2)):
+        inp, out = tmp_path / f"in_{tag}.npz", tmp_path / f"out_{tag}.npz"
+        np.savez(inp, box=np.array(box), x=x, m=m, v=v, types=types,
+                 settings=json.dumps(dict(base, newton=newton)))
+        cmd = [sys.executable, os.path.join(here, "helpers", "mpi_eval.py"), str(inp), str(out)]
+        if nprocs > 1:
+            cmd = [os.path.join(os.path.dirname(sys.executable), "mpirun"), "-np", str(nprocs)] + cmd
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        res[tag] = dict(np.load(out))
+        assert int(res[tag]["nprocs"]) == nprocs
+    ref = res["on1"]
+    for tag in ("off1", "on2", "off2"):
+        for key in ("energy", "f", "fc", "ff", "mu", "pe_atom", "rho"):
+            a, b = np.asarray(res[tag][key]), np.asarray(ref[key])
+            err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+            assert err < 1e-10, (tag, key, err)

@@ -1,7 +1,8 @@
 """Evaluate sph/korteweg on a configuration under any number of MPI ranks.
 
 Usage: mpirun -np N python mpi_eval.py IN.npz OUT.npz
-IN.npz holds box, x, m, v and the pair settings as a JSON string; rank 0 writes
+IN.npz holds box, x, m, v (optionally types) and the pair settings as a JSON string
+(optionally with "coeffs", extra pair_coeff lines); rank 0 writes
 energy, forces, split parts, per-atom energies and pressure to OUT.npz.
 """
 
@@ -17,8 +18,11 @@ def main(inp, out):
     d = np.load(inp)
     settings = json.loads(str(d["settings"]))
     newton = settings.pop("newton")
+    coeffs = tuple(settings.pop("coeffs", ()))  # extra pair_coeff lines (walls)
+    types = d["types"] if "types" in d.files else None
     pair = PairSettings(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in settings.items()})
-    s = ParticleSystem(tuple(d["box"]), d["x"], d["m"], pair, velocities=d["v"], newton=newton)
+    s = ParticleSystem(tuple(d["box"]), d["x"], d["m"], pair, velocities=d["v"], newton=newton,
+                       types=types, coeffs=coeffs)
     s.evaluate()
     res = dict(
         energy=s.energy(),
