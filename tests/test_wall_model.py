@@ -489,7 +489,7 @@ def test_walls_agree_over_newton_and_ranks(tmp_path, dim):
         assert int(res[tag]["nprocs"]) == nprocs
     ref = res["on1"]
     for tag in ("off1", "on2", "off2"):
-        for key in ("energy", "f", "fc", "ff", "mu", "pe_atom", "rho"):
+        for key in ("energy", "pressure", "f", "fc", "ff", "mu", "pe_atom", "rho"):
             a, b = np.asarray(res[tag][key]), np.asarray(ref[key])
             err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
             assert err < 1e-10, (tag, key, err)
