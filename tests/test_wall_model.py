@@ -493,3 +493,49 @@ def test_walls_agree_over_newton_and_ranks(tmp_path, dim):
             a, b = np.asarray(res[tag][key]), np.asarray(ref[key])
             err = np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
             assert err < 1e-10, (tag, key, err)
+
+
+def test_walls_in_the_multi_image_mode():
+    """'images K' (the path method's evaluation of K mass/velocity sets at fixed positions)
+    with walls and stabilize: each image's F^C, friction, mu and F_h equal those of an
+    ordinary call with that image's masses and velocities (1e-12; the pairs and kernel
+    values of the first image are reused, psi_i is recomputed per image)."""
+    import ctypes
+
+    dim, K = 2, 2
+    box, x, m, types, solid = wall_config(dim, seed=8)
+    rng = np.random.default_rng(5)
+    M = np.array([m, np.where(solid, m, m * rng.uniform(0.8, 1.2, len(m)))])
+    V = rng.normal(0, 0.2, (K, len(m), dim))
+    V[:, solid] = 0.0
+    coeffs = ("pair_coeff 2 2 solid", "pair_coeff 1 2 wall -0.3")
+    kw = dict(sigma=SIGMA, kappa=KAPPA, fe=FE, eta=(1.0, 2.0), split=True, stabilize=0.4)
+    ref = []
+    with ParticleSystem(box, x, m, PairSettings(**kw), types=types, coeffs=coeffs) as s:
+        for k in range(K):
+            s.set_masses(M[k])
+            s.set_velocities(V[k])
+            s.evaluate()
+            ref.append((s.energy(),) + s.split_forces())
+    with ParticleSystem(box, x, m, PairSettings(**kw, extra=f"images {K}"), types=types, coeffs=coeffs,
+                        sort=False) as s:
+        np_ = s.lmp.numpy
+        n = len(m)
+        np_.extract_atom("d2_sphk_mimg")[:n] = M.T
+        vimg = np_.extract_atom("d2_sphk_vimg")[:n].reshape(n, K, 3)
+        vimg[:, :, :dim] = V.transpose(1, 0, 2)
+        f = s.lmp.lib.lammps_extract_pair
+        f.restype = ctypes.POINTER(ctypes.c_double)
+        f.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
+        nactive, eimage = f(s.lmp.lmp, b"nactive"), f(s.lmp.lmp, b"eimage")
+        nactive[0] = float(K)
+        s.lmp.command("run 0 post no")
+        fcimg = np_.extract_atom("d2_sphk_fcimg")[:n].reshape(n, K, 3)
+        ffimg = np_.extract_atom("d2_sphk_ffimg")[:n].reshape(n, K, 3)
+        muimg = np_.extract_atom("d2_sphk_muimg")[:n]
+        for k in range(K):
+            e, fc, ff, mu = ref[k]
+            assert eimage[k] == pytest.approx(e, rel=1e-12)
+            for a, b in ((fcimg[:, k, :dim], fc), (ffimg[:, k, :dim], ff), (muimg[:, k], mu)):
+                assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+    assert abs(ref[1][0] - ref[0][0]) > 1e-3  # the images differ
