@@ -539,3 +539,68 @@ def test_walls_in_the_multi_image_mode():
             for a, b in ((fcimg[:, k, :dim], fc), (ffimg[:, k, :dim], ff), (muimg[:, k], mu)):
                 assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
     assert abs(ref[1][0] - ref[0][0]) > 1e-3  # the images differ
+
+
+def test_particle_young_angle_follows_the_continuum():
+    """The particles' planar tensions (a fixed square lattice, dx = 0.5, sigma = 1.2 dx, a
+    wall slab of density 2 and a fluid column whose masses minimize F_h at coexistence,
+    stabilize 0.16, the column's middle rows held at the bulk density) give the Young angle
+    of pyworkflow.continuum.wall's map within 5 degrees at eps_w for 60 and 120 degrees
+    (measured 63.5 and 122.6: analysis/study_wall_tensions.py), and gamma_lv within 1.5 %
+    of the analytic 4/3 (measured -0.8 %).  An independent check of the map: the particles
+    never call the continuum code."""
+    import math
+
+    from scipy.optimize import minimize
+
+    from pyworkflow.continuum.wall import PlanarWall
+    from pyworkflow.physics.kernel import Kernel
+    from pyworkflow.physics.models import DoubleWell
+
+    dx, sigma, stab = 0.5, 0.6, 0.16
+    rows, nx, ny = 5, 10, 32
+    g = np.array([((i + 0.5) * dx, (j + 0.5) * dx) for i in range(nx) for j in range(ny + rows)])
+    box = (nx * dx, (ny + rows) * dx)
+
+    def relax(s, m0, free):
+        m = m0.copy()
+
+        def fun(z):
+            m[free] = z
+            s.set_masses(m)
+            s.evaluate()
+            return s.energy(), s.split_forces()[2][free]
+
+        z0 = m0[free]
+        res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=[(1e-9, None)] * len(z0),
+                       options=dict(maxiter=5000, ftol=1e-15, gtol=1e-11))
+        return res.fun
+
+    pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, split=True, stabilize=stab)
+    # gamma_lv: a liquid slab in vapor, two interfaces, no wall
+    lv = g[:, 1] < ny * dx
+    x = g[lv]
+    y = x[:, 1]
+    L = ny * dx
+    held = (np.abs(y - 0.5 * L) < dx) | (np.minimum(y, L - y) < dx)
+    rho0 = 1.0 + (np.tanh(y - 0.25 * L) - np.tanh(y - 0.75 * L))
+    rho0 = np.where(np.abs(y - 0.5 * L) < dx, 3.0, np.where(np.minimum(y, L - y) < dx, 1.0, rho0))
+    with ParticleSystem((box[0], L), x, rho0 * dx * dx, pair) as s:
+        glv = relax(s, rho0 * dx * dx, ~held) / (2 * box[0])
+    assert glv == pytest.approx(4.0 / 3.0, rel=0.015)
+    # the wall: rows of type 2 at the bottom, the fluid column above (two faces, periodic)
+    solid = g[:, 1] < rows * dx
+    types = np.where(solid, 2, 1)
+    ymid = 0.5 * (rows * dx + box[1])
+    free = ~solid & (np.abs(g[:, 1] - ymid) > dx)
+    pw = PlanarWall(DoubleWell(A=0.5, rho_v=1.0, rho_l=3.0), KAPPA, Kernel(2, sigma, 3 * sigma, True), 2.0)
+    for theta in (60.0, 120.0):
+        eps = pw.eps_for_angle(theta)
+        gam = []
+        for rb in (1.0, 3.0):
+            m0 = np.where(solid, 2.0, rb) * dx * dx
+            with ParticleSystem(box, g, m0, pair, types=types,
+                                coeffs=("pair_coeff 2 2 solid", f"pair_coeff 1 2 wall {eps!r}")) as s:
+                gam.append(relax(s, m0, free) / (2 * box[0]))
+        realized = math.degrees(math.acos((gam[0] - gam[1]) / glv))
+        assert realized == pytest.approx(theta, abs=5.0), (theta, realized)
