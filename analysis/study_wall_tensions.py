@@ -26,7 +26,7 @@ the continuum's eps_w = -0.69, 0, 0.68 are its 60, 90, 120 degrees at dx = 0.5):
     0.25   1.3313                            78.2/75.4   93.4/90.0   108.5/104.5
     0.125  1.3327                            86.0/82.7   94.0/90.0   101.7/97.1
 
-The particles follow the continuum's Young map to +3..4 degrees at every resolution: at
+The particles follow the continuum's Young map to +2.4..4.6 degrees at every resolution: at
 eps_w = 0 the particle wall is not quite neutral (gamma_sl - gamma_sv = 0.06..0.09,
 where the local continuum gives 0), an offset that does not shrink with dx.  The wall
 field has the kernel's range, so at fixed eps_w the angle moves towards that offset as
