@@ -69,6 +69,7 @@ class PairSPHKorteweg : public Pair {
     double (*vatom)[6];       // per-atom virial (or nullptr)
     double virial[6];         // pass 2: global virial
     double energy;            // coefficients: F_h of the thread's atoms
+    double ewall;             // pass 2: wall energy eps_w m_i m_s W of the thread's pairs
   };
 
  protected:
@@ -115,6 +116,22 @@ class PairSPHKorteweg : public Pair {
   int pairuse_n = 0;    // ntypes + 1 (row length of pairuse)
   int all_pairs = -1;   // -1: not yet known for this run; 1: every listed pair is covered
   void check_type_pairs();
+
+  // walls ('pair_coeff I I solid', 'pair_coeff I J wall eps_w'; doc "Walls and wetting"):
+  // per type, set by coeff (allocate: ntypes + 1 entries, [1..ntypes] used)
+  int *solidflag = nullptr;     // type is solid (frozen wall particles)
+  double **epsw = nullptr;      // wetting strength eps_w of a fluid-solid type pair
+  int **wallset = nullptr;      // eps_w given by 'wall' for this pair
+  // the same, flattened for the loops (init_style): solid_t[t], epst[ti * nt1 + tj]
+  int wall_flag = 0;            // some type is solid: the wall terms are on
+  std::vector<char> solid_t;
+  std::vector<double> epst;
+  int restart_layout = 0;       // layout of the restart settings read (read_restart)
+  // 'stabilize' with walls: the penalty's n_i, rho_i over fluid pairs only (fluid atoms)
+  double *psiw = nullptr;       // psi_i = sum_s m_s W(r_is), the solid part of rho_i
+  double *stabc = nullptr;      // c_i = -eps D_i/n_i, the penalty's part of a_i
+  void wall_psi();
+  void init_walls();
   void noise_step();
   uint64_t noise_seed() const;
 
@@ -155,8 +172,8 @@ class PairSPHKorteweg : public Pair {
   double *thr_buf = nullptr;
 
   int comm_stage;    // which quantities pack/unpack move
-  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL, COMM_NUMD };
-  int ncoef() const { return stab > 0.0 ? 6 : 5; }    // values per atom of COMM_COEF
+  enum { COMM_MASS, COMM_DENS, COMM_COEF, COMM_SPLIT, COMM_VEL, COMM_NUMD, COMM_PSI };
+  int ncoef() const { return stab > 0.0 ? (wall_flag ? 7 : 6) : 5; }    // values per atom of COMM_COEF
 
   // pair_style: the defaults, then the keywords by group, then the checks that
   // need all of them (SettingsArgs: the parse state, in the .cpp)
