@@ -78,8 +78,12 @@ def _path(a):
 
     _positive("--max-iter", a.max_iter)
     sc = S.load(a.scene)
+    if a.method is not None:
+        import dataclasses
+
+        sc = S.validate(dataclasses.replace(sc, path=dataclasses.replace(sc.path, method=a.method)))
     S.check_path(sc)  # physics first: a refused scene never imports LAMMPS
-    from pyworkflow.path.driver import run_path
+    from pyworkflow.path.methods import runner, summary
 
     from pyworkflow.io import lock
     from pyworkflow.path.driver import check_output
@@ -110,12 +114,9 @@ def _path(a):
     if err is not None:
         raise UserError(err)
     with lock.hold(a.output):  # one run per output file
-        res = run_path(sc, a.output, resume=a.resume, quiet=a.quiet, max_iter=a.max_iter)
-    what = ("H_TS - H_III, quasi-energy of the driven system; energy, lj units"
-            if sc.shear is not None else "energy, lj units")
-    print(f"{sc.name}: barrier {res.barrier:.6g} ({what}), relative residual "
-          f"{res.residual:.3e}, {res.iteration} iterations, converged {res.converged}, "
-          f"saddle image {res.saddle_index} -> {a.output}")
+        res = runner(sc.path.method)(sc, a.output, resume=a.resume, quiet=a.quiet,
+                                     max_iter=a.max_iter)
+    print(summary(res, sc, a.output))
     return EXIT_OK if res.converged else EXIT_NOT_CONVERGED
 
 
@@ -426,7 +427,11 @@ def _parser():
     q.add_argument("scene")
     q.add_argument("-o", "--output", required=True, help="path file (HDF5)")
     q.add_argument("--resume", action="store_true", help="continue from the checkpoint in OUTPUT")
-    q.add_argument("--max-iter", type=int, default=None, help="override path.max_iter")
+    q.add_argument("--max-iter", type=int, default=None,
+                   help="override path.max_iter (with --method gmam: path.gmam_rounds)")
+    q.add_argument("--method", choices=["string", "gmam"], default=None,
+                   help="override path.method: the string (the seed's recipe) or the minimum "
+                        "action path (gmam, from the string's path)")
     q.add_argument("--quiet", action="store_true", help="no progress (warnings are still shown)")
     q.set_defaults(func=_path)
     r = sub.add_parser("report", help="figures of a path file")

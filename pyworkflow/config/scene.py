@@ -151,6 +151,9 @@ class PathSettings:
     images: int
     method: str = "string"  # "string" (the seed's recipe) or "gmam" (the minimum action
     # path, pyworkflow.path.mam, from the string's path; needs friction)
+    gmam_rounds: int = 50  # path.method = "gmam": rounds of L-BFGS at most (pyworkflow.path.gmam_run)
+    gmam_inner: int = 200  # ... L-BFGS iterations per round (a checkpoint after each round)
+    gmam_tol: float = 1e-6  # ... converged when the action changes less than this per round
     update: str = "simplified"  # the string's update: "simplified" (full force, then
     # reparametrize; measured ~9 % fewer iterations, same barrier) or "projected" (normal
     # component only); before 0.8 spelled path.method = "simplified" / "projected"

@@ -19,7 +19,11 @@ Layout (K images, N particles, d dimensions, I iterations):
   ``images/vmax`` max |v_I| on the quadrature grid (length/time): (K,);
 * ``images/mass`` (K, N) mass; ``images/momentum`` (K, N, d) mass*length/time;
 * ``particles/positions`` (N, d) length;
-* ``history/residual``, ``history/barrier``, ``history/wall_time`` (s): (I,).
+* ``history/residual``, ``history/barrier``, ``history/wall_time`` (s): (I,);
+* method "gmam" (:mod:`pyworkflow.path.gmam_run`): attribute ``action`` (the path's
+  Freidlin-Wentzell action, energy), ``images/time`` (K,) time units, group ``mam``
+  (the minimizer's state and the comparison with the string; history/residual holds
+  the relative change of the action per round, history/barrier the action).
 
 A checkpoint is the same file with ``converged = False``; ``--resume`` reads it back
 (:func:`read_checked`: one-line errors for a missing, truncated or foreign file).
@@ -74,6 +78,13 @@ class PathState:
     stabilize: float = float("nan")  # attribute "stabilize": eps of the pair style's
     # grid-scale mass penalty the run used (raised from "auto" if B's minimization ran away)
     plan: str = ""  # attribute "plan": JSON of the run's pyworkflow.config.plan.Plan
+    action: float = float("nan")  # attribute "action": the Freidlin-Wentzell action of
+    # the path (energy; method "gmam": its own discrete action, pyworkflow.path.mam)
+    time: np.ndarray | None = None  # images/time (K,): the time of each image from A
+    # along a minimum action path (time units; method "gmam")
+    mam: dict | None = None  # group "mam": the minimizer's state to resume (dataset
+    # "lam", attributes "mu", "gap", "rounds") and results ("action_string": the
+    # string's action, "crossing": the image where the action is complete)
     phase: str = ""  # attribute "phase": "relaxed" (endpoints relaxed, string not iterated
     # yet), "string" (a checkpoint of the iteration), "final" (the result); see read_checked
 
@@ -161,6 +172,8 @@ def _write_file(tmp, st: PathState):
         f.attrs["version"] = __version__
         if st.phase:
             f.attrs["phase"] = st.phase
+        if np.isfinite(st.action):
+            f.attrs["action"] = float(st.action)
         if st.plan:
             f.attrs["plan"] = st.plan
         provenance.stamp(f.attrs, st.scene)
@@ -174,6 +187,15 @@ def _write_file(tmp, st: PathState):
             g[k] = np.asarray(getattr(st, k), dtype=float)
         g["mass"] = st.mass
         g["momentum"] = st.momentum
+        if st.time is not None:
+            g["time"] = np.asarray(st.time, dtype=float)
+        if st.mam is not None:
+            mg = f.create_group("mam")
+            for k, v in st.mam.items():
+                if isinstance(v, np.ndarray):
+                    mg[k] = v
+                else:
+                    mg.attrs[k] = v
         f.create_group("particles")["positions"] = st.positions
         h = f.create_group("history")
         for k in ("residual", "barrier", "wall_time"):
@@ -228,6 +250,10 @@ def read(path) -> PathState:
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
             stepper=({**{k: f["stepper"][k][...] for k in f["stepper"]}, **dict(f["stepper"].attrs)}
                      if "stepper" in f else None),
+            action=float(a.get("action", np.nan)),
+            time=g["time"][...] if "time" in g else None,
+            mam=({**{k: f["mam"][k][...] for k in f["mam"]}, **dict(f["mam"].attrs)}
+                 if "mam" in f else None),
         )
     return st
 

@@ -222,6 +222,8 @@ class Result:
     iterations: int
     converged: bool
     history: list = field(default_factory=list)
+    lam: np.ndarray | None = None  # the multiplier and penalty to continue with
+    mu: float = 0.0
 
 
 class Preconditioner:
@@ -333,7 +335,7 @@ def _objective_u(z, prob: Problem, pre: Preconditioner):
 
 def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inner: int = 300,
                     gtol: float = 1e-9, gap_tol: float = 1e-8, stol: float = 1e-10,
-                    mu: float = None, spread: bool = False) -> Result:
+                    mu: float = None, spread: bool = False, lam=None) -> Result:
     """Minimize the discrete action from ``path0`` (its first and last momenta and its
     first masses stay; the last masses are held at ``qB``, default ``path0.Q[-1]``).
 
@@ -342,16 +344,19 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
     multiplier update lam += mu g (mu raised 10x when the gap fell by less than 4x) and,
     with ``spread``, :func:`redistribute`.  Converged when the relative end gap is below
     ``gap_tol`` and the action changed by less than ``stol`` (relative) over a round.  ``mu``: the
-    initial penalty (default 10 S_0 / |q_B - q_A|^2)."""
+    initial penalty (default 10 S_0 / |q_B - q_A|^2); ``lam`` the initial multiplier
+    (default 0): a run continued from a :class:`Result` passes its ``lam`` and ``mu``,
+    and gives the same numbers as one run with the rounds together."""
     qB = np.asarray(path0.Q[-1] if qB is None else qB, dtype=float)
     K = len(path0.P)
     span = max(float(np.linalg.norm(qB - path0.Q[0])), 1e-300)
     S0 = max(abs(action(path0, system)), 1e-12)
     prob = Problem(system, path0.Q[0].copy(), path0.P[0].copy(), qB, path0.P[-1].copy(), K,
-                   mu=(10.0 * S0 / span**2) if mu is None else mu)
+                   mu=(10.0 * S0 / span**2) if mu is None else mu,
+                   lam=None if lam is None else np.array(lam, dtype=float))
     path = redistribute(path0, system) if spread else path0
     hist, its, prev = [], 0, None
-    gap = np.inf
+    gap = np.inf if lam is None else float(np.linalg.norm(prob.end_gap(path0))) / span
     npp = len(prob.pA)
     n = (K - 2) * npp
     for _ in range(rounds):
@@ -376,6 +381,6 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
             raise FloatingPointError("the action of the path is not finite: the minimization blew up")
         hist.append(S)
         if prev is not None and gap < gap_tol and abs(S - prev) <= stol * max(abs(S), 1e-300):
-            return Result(path, S, gap, its, True, hist)
+            return Result(path, S, gap, its, True, hist, prob.lam, prob.mu)
         prev = S
-    return Result(path, hist[-1], gap, its, False, hist)
+    return Result(path, hist[-1], gap, its, False, hist, prob.lam, prob.mu)
