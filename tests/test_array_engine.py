@@ -236,3 +236,51 @@ def test_path_with_array_engine_equals_lammps_path(tmp_path):
     assert abs(a.barrier - b.barrier) <= 1e-10 * abs(a.barrier)
     assert np.abs(a.mass - b.mass).max() <= 1e-10 * np.abs(a.mass).max()
     assert np.abs(a.momentum - b.momentum).max() <= 1e-10 * np.abs(a.momentum).max()
+
+
+@pytest.mark.parametrize("case", ["tapered-penalty-friction", "gaussian-unequal-eta-pb",
+                                  "vdw-etarho"])
+def test_explicit_forces_equal_autodiff_of_the_energy(case):
+    """The engine's explicit two-pass forces equal reverse-mode autodiff of F_h itself
+    (pyworkflow.arrays.model.energy_function, a definition independent of the pair
+    formula): F^C = -dF_h/dr and mu = dF_h/dm to 1e-12, in 2D and 3D; and the autodiff
+    force itself is checked by a central difference of F_h along a random displacement."""
+    import jax.numpy as jnp
+
+    from pyworkflow.arrays import model
+
+    pair = CASES_2D[case]
+    for box in (BOX2, BOX3):
+        x = square_lattice(box, 0.5)
+        M, P = _states(box, x, 2, 11)
+        eng = ArrayEngine(box, x, pair, masses=M[0], device="cpu")
+        fr = eng.evaluate_images(M, P, want_mu=True)
+        I, J, DX = eng._geom[:3]
+        forces = model.autodiff_forces(eng.physics, eng.n)
+        for k in range(2):
+            F, fc, mu = (np.asarray(a) for a in forces(jnp.asarray(M[k]), DX, I, J, eng.stabilize))
+            assert abs(F - fr.free_energy[k]) <= TOL * abs(F)
+            assert np.abs(fc - fr.fc[k]).max() <= TOL * np.abs(fc).max()
+            assert np.abs(mu - fr.mu[k]).max() <= TOL * np.abs(mu).max()
+        # central difference of F_h(m, dx(r)) along a random displacement of the atoms
+        energy = model.energy_function(eng.physics, eng.n)
+        rng = np.random.default_rng(2)
+        dr = rng.standard_normal(x.shape)
+        Ii, Jj = np.asarray(I), np.asarray(J)
+        h = 1e-5
+        Fp = float(energy(jnp.asarray(M[0]), DX + h * (dr[Ii] - dr[Jj]), I, J, eng.stabilize)[0])
+        Fm = float(energy(jnp.asarray(M[0]), DX - h * (dr[Ii] - dr[Jj]), I, J, eng.stabilize)[0])
+        fd = -(Fp - Fm) / (2 * h)
+        assert abs(fd - np.sum(fr.fc[0] * dr)) <= 1e-7 * np.abs(fr.fc[0]).sum()
+
+
+def test_array_engine_refuses_densities_as_the_pair_style():
+    x = square_lattice(BOX2, 0.5)
+    eng = ArrayEngine(BOX2, x, CASES_2D["vdw-etarho"], masses=np.full(len(x), 0.3), device="cpu")
+    M = np.full((2, len(x)), 0.3)
+    M[1, 5] = 5.0  # rho ~ 5.6 > 1/b = 4 at atom 5 in image 1
+    with pytest.raises(RuntimeError, match="van der Waals limit"):
+        eng.evaluate_images(M, np.zeros((2, len(x), 2)))
+    M[1, 5] = -30.0
+    with pytest.raises(RuntimeError, match="not positive"):
+        eng.evaluate_images(M, np.zeros((2, len(x), 2)))

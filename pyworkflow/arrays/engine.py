@@ -75,7 +75,7 @@ class ArrayEngine:
                  comm=None, notice=None):
         import jax
 
-        from pyworkflow.arrays.model import Physics, make_batch
+        from pyworkflow.arrays.model import Physics, make_batch, pair_values
         from pyworkflow.arrays.pairs import from_lammps
         from pyworkflow.runtime.parallel import SERIAL
 
@@ -104,8 +104,11 @@ class ArrayEngine:
         pg = self.pairs
         o = np.argsort(pg.i, kind="stable")  # segment sums over i with sorted indices
         put = lambda a: jax.device_put(a, self.device)  # noqa: E731
-        self._geom = (put(pg.i[o]), put(pg.j[o]), put(pg.dx[o]))
-        self._batch = make_batch(self.physics, n)
+        geom = (put(pg.i[o]), put(pg.j[o]), put(pg.dx[o]))
+        self._geom = geom + tuple(pair_values(self.physics, n, *geom))  # W, g1, g2, n_i
+        # CPU: the images one after the other inside the compiled call (lax.map: the
+        # temporaries of one image, measured 6x less memory and as fast); GPU: all at once
+        self._batch = make_batch(self.physics, n, sequential=self.device.platform == "cpu")
         self.calls = 0
         self.lammps_time = 0.0  # wall seconds in the array evaluations (the engine role's name)
         self.ctx = SERIAL
@@ -126,13 +129,10 @@ class ArrayEngine:
         t = time.perf_counter()
         out = self._batch(jax.device_put(M, self.device), jax.device_put(P, self.device),
                           *self._geom, float(self._eps))
-        F, fc, ff, mu, rmin = (np.array(a) for a in jax.block_until_ready(out))
+        F, fc, ff, mu, rng = (np.array(a) for a in jax.block_until_ready(out))
         self.lammps_time += time.perf_counter() - t
         self.calls += K
-        if not np.all(rmin > 0):
-            k = int(np.argmin(rmin))
-            raise RuntimeError(f"Pair sph/korteweg (array engine): density {rmin[k]!r} of "
-                               f"image {k} is not positive")
+        self._check_densities(rng)
         res = ImageForces(fc, ff, F, mu if want_mu else None)
         if self.forcing is not None:
             res.fext = M[:, :, None] * self._acc[None]
@@ -142,6 +142,18 @@ class ArrayEngine:
             if want_mu:
                 res.mu += self._phi[None]
         return res
+
+    def _check_densities(self, rng):
+        """The pair style's checks of the densities (rng: (K, 2) min, max per image)."""
+        if not np.all(rng[:, 0] > 0):
+            k = int(np.argmin(rng[:, 0]))
+            raise RuntimeError(f"Pair sph/korteweg (array engine): density {rng[k, 0]!r} of "
+                               f"image {k} is not positive")
+        fe = self.physics.fe
+        if fe[0] == "vdw" and not np.all(fe[3] * rng[:, 1] < 1.0):
+            k = int(np.argmax(rng[:, 1]))
+            raise RuntimeError(f"Pair sph/korteweg (array engine): density {rng[k, 1]!r} of "
+                               f"image {k} reaches the van der Waals limit 1/b = {1 / fe[3]!r}")
 
     def evaluate(self, m, P):
         """Forces of one image; m (N,), P (N, d): copies (fc, ff, U, mu), as FixedEngine's."""

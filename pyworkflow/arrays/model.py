@@ -1,7 +1,7 @@
 """The ``sph/korteweg`` pair style as JAX functions of the masses at fixed pair geometry.
 
 Same physics as lammps_plugin/pair_sph_korteweg.cpp (doc: lammps_plugin/doc/
-pair_sph_korteweg.md), written as the energy and differentiated:
+pair_sph_korteweg.md):
 
 * kernel (lammps_plugin/sph_models.h, :mod:`pyworkflow.physics.kernel`): W(r^2),
   g1 = -W'/r, g2 = (W'' - W'/r)/r^2, with grad W(r) = -g1 r, grad grad W = g2 r r^T - g1 I;
@@ -12,17 +12,19 @@ pair_sph_korteweg.md), written as the energy and differentiated:
   sides: ``segment_sum`` over i and over j);
 * F_h = sum_i m_i [(f(rho_i) - pb)/rho_i + kappa |g_i|^2/(2 rho_i)]
   + (eps/2) sum_i D_i^2/n_i, D_i = m_i n_i - rho_i, n_i = sum_j W_ij (``stabilize``);
-* mu = dF_h/dm (energy/mass) and F^C = -dF_h/dr (energy/length) by reverse-mode
-  autodiff of F_h in the masses and the pair displacements dx_p = x_i - x_j
-  (F^C_k = -sum_p dF/d(dx_p) (delta_{k i_p} - delta_{k j_p}));
-* friction (not a gradient, written out): -R v = sum_j -gamma_ij [alpha v_ij + beta
-  e_ij (e_ij . v_ij)], gamma_ij = m_i m_j g1 / (rho_i rho_j) (eta_i + eta_j)/2,
-  alpha = 1, beta = d + 2, eta(rho) linear between (r1, eta_v) and (r2, eta_l), never
-  below min(eta_v, eta_l).
+* mu = dF_h/dm (energy/mass) and F^C = -dF_h/dr (energy/length);
+* friction (not a gradient): -R v = sum_j -gamma_ij [alpha v_ij + beta e_ij (e_ij . v_ij)],
+  gamma_ij = m_i m_j g1 / (rho_i rho_j) (eta_i + eta_j)/2, alpha = 1, beta = d + 2,
+  eta(rho) linear between (r1, eta_v) and (r2, eta_l), never below min(eta_v, eta_l).
 
-:func:`make_batch` returns one jitted function of K images (masses (K, N), momenta
-(K, N, d)) -> F_h (K,), F^C (K, N, d), -R v (K, N, d), mu (K, N), min rho (K,).
-Everything is float64 (``jax_enable_x64`` is switched on when this module is imported).
+Two forms.  :func:`make_batch` (the engine's): the style's two passes with the kernel
+values of the fixed pairs computed once (:func:`pair_values`), for K images at once
+(``vmap``): masses (K, N), momenta (K, N, d) -> F_h (K,), F^C (K, N, d), -R v (K, N, d),
+mu (K, N), min rho (K,).  :func:`energy_function`: F_h itself as a function of the
+masses and the pair displacements dx_p = x_i - x_j, whose reverse-mode derivatives
+(:func:`autodiff_forces`) are the independent check of the explicit forces, and whose
+JVPs/VJPs are there for methods that need exact derivatives (gMAM).  Everything is
+float64 (``jax_enable_x64`` is switched on when this module is imported).
 """
 
 from __future__ import annotations
@@ -77,8 +79,8 @@ class Physics:
 
 
 def kernel_functions(dim, sigma, rc, tapered):
-    """(w, g1, w0): W(r^2) and g1(r^2) = -W'/r as JAX functions of r^2 < rc^2 (1/length^d,
-    1/length^(d+2)), and W(0)."""
+    """(w, g1, g2, w0): W(r^2), g1(r^2) = -W'/r and g2(r^2) = (W'' - W'/r)/r^2 as JAX
+    functions of r^2 < rc^2 (1/length^d, 1/length^(d+2), 1/length^(d+4)), and W(0)."""
     c = norm(dim, sigma, rc, tapered)
     s2 = 1.0 / (sigma * sigma)
     two = 2.0 * s2
@@ -89,7 +91,10 @@ def kernel_functions(dim, sigma, rc, tapered):
         def g1(rsq):  # d/dr^2 of 2 W / s^2 is -(2/s^2) W / s^2: plain autodiff is exact
             return two * w(rsq)
 
-        return w, g1, c
+        def g2(rsq):
+            return two * two * w(rsq)
+
+        return w, g1, g2, c
     cutsq = rc * rc
     ceQ = c * math.exp(-rc * rc * s2)
 
@@ -125,11 +130,12 @@ def kernel_functions(dim, sigma, rc, tapered):
             return fn(r), -0.5 * der(r) * t
 
         fn.defjvp(jvp)
-    return w, g1, float(ceQ * r3(jnp.asarray(rc * rc * s2)))
+    return w, g1, g2, float(ceQ * r3(jnp.asarray(rc * rc * s2)))
 
 
 def bulk_f(fe):
-    """f(rho) (energy/length^d) of the style's ``fe`` tuple as a JAX function."""
+    """(f, df): f(rho) (energy/length^d) of the style's ``fe`` tuple and f'(rho), as JAX
+    functions (the expressions of lammps_plugin/sph_models.h, FreeEnergy::eval)."""
     name = fe[0]
     if name == "doublewell":
         A, rv, rl = map(float, fe[1:])
@@ -138,26 +144,44 @@ def bulk_f(fe):
             u, v = r - rv, r - rl
             return A * u * u * v * v
 
-        return f
+        def df(r):
+            u, v = r - rv, r - rl
+            return 2.0 * A * u * v * (u + v)
+
+        return f, df
     if name == "vdw":
         kT, a, b = map(float, fe[1:])
 
         def f(r):
             return kT * r * jnp.log(r / (1.0 - b * r)) - a * r * r
 
-        return f
+        def df(r):
+            br = 1.0 - b * r
+            return kT * (jnp.log(r / br) + 1.0 + b * r / br) - 2.0 * a * r
+
+        return f, df
     raise ValueError(f"unknown free-energy model {name!r} (known: doublewell, vdw)")
 
 
-@functools.lru_cache(maxsize=16)
-def make_batch(ph: Physics, n: int):
-    """The jitted evaluation of K images for N = ``n`` atoms:
-    ``batch(M, P, I, J, DX, eps)`` with M (K, N), P (K, N, d), the pair list I, J (Pn,),
-    DX (Pn, d) and the penalty eps -> (F_h (K,), F^C (K, N, d), -R v (K, N, d),
-    mu (K, N), min_i rho_i (K,)).  Cached by (physics, N): engines of the same system
-    share one compiled function per number of images."""
-    w_of, g1_of, w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)
-    f_of = bulk_f(ph.fe)
+def pair_values(ph: Physics, n: int, I, J, dx):
+    """The positions-only pair data of the run, computed once: W, g1, g2 per pair (P,)
+    and the number density n_i = W(0) + sum_j W_ij (N,)."""
+    w_of, g1_of, g2_of, w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)
+    rsq = jnp.sum(dx * dx, axis=1)
+    w = w_of(rsq)
+    seg = jax.ops.segment_sum
+    nd = w0 + seg(w, I, n, indices_are_sorted=True) + seg(w, J, n)
+    return w, g1_of(rsq), g2_of(rsq), nd
+
+
+def energy_function(ph: Physics, n: int):
+    """F_h(m, dx, I, J, eps) of one image (energy) as a differentiable JAX function of the
+    masses (N,) and the pair displacements dx (P, d): the definition, from which autodiff
+    gives mu = dF_h/dm and F^C_k = -sum_p dF_h/d(dx_p) (delta_{k i_p} - delta_{k j_p})
+    (:func:`autodiff_forces`; the independent check of the explicit forces of
+    :func:`make_batch`, and the derivatives that gMAM needs).  Returns (F_h, rho)."""
+    w_of, g1_of, _, w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)
+    f_of = bulk_f(ph.fe)[0]
     kappa, pb = ph.kappa, ph.pb
     seg = jax.ops.segment_sum
 
@@ -174,23 +198,90 @@ def make_batch(ph: Physics, n: int):
         D = m * nd - rho
         return jnp.sum(e) + 0.5 * eps * jnp.sum(D * D / nd), rho
 
-    grad = jax.value_and_grad(energy, argnums=(0, 1), has_aux=True)
+    return energy
 
-    def one(m, p, I, J, dx, eps):
-        (F, rho), (mu, G) = grad(m, dx, I, J, eps)
-        fc = -(seg(G, I, n, indices_are_sorted=True) - seg(G, J, n))
+
+@functools.lru_cache(maxsize=16)
+def autodiff_forces(ph: Physics, n: int):
+    """Jitted (m, dx, I, J, eps) -> (F_h, F^C (N, d), mu (N,)) of one image by reverse-mode
+    autodiff of :func:`energy_function`."""
+    grad = jax.value_and_grad(energy_function(ph, n), argnums=(0, 1), has_aux=True)
+    seg = jax.ops.segment_sum
+
+    def forces(m, dx, I, J, eps):
+        (F, _), (mu, G) = grad(m, dx, I, J, eps)
+        return F, -(seg(G, I, n, indices_are_sorted=True) - seg(G, J, n)), mu
+
+    return jax.jit(forces)
+
+
+@functools.lru_cache(maxsize=16)
+def make_batch(ph: Physics, n: int, sequential: bool = False):
+    """The jitted evaluation of K images for N = ``n`` atoms, the two passes of the pair
+    style written with segment sums over the fixed pair list:
+    ``batch(M, P, I, J, DX, W, G1, G2, ND, eps)`` with M (K, N) masses, P (K, N, d)
+    momenta, the pair list I, J (Pn,), DX (Pn, d), the fixed kernel values W, G1, G2
+    (Pn,) and number densities ND (N,) of :func:`pair_values`, and the penalty eps ->
+    (F_h (K,), F^C (K, N, d), -R v (K, N, d), mu (K, N), (min_i rho_i, max_i rho_i) (K, 2)).
+
+    Pass 1: rho_i, g_i; coefficients a_i = m_i (p_i - kappa |g_i|^2/2)/rho_i^2 - eps D_i/n_i,
+    h_i = kappa m_i g_i/rho_i, b_i = eps (D_i/n_i)(m_i - D_i/(2 n_i)); pass 2, per pair
+    with u = m_j h_i - m_i h_j: F^C on i = [g1 (a_i m_j + a_j m_i + b_i + b_j) - g2 r.u] r
+    + g1 u (on j the opposite), mu_i = (f_i + kappa |g_i|^2/2)/rho_i + eps D_i + a_i W(0)
+    + sum_j [a_j W_ij + g1 h_j.r_ij] (+ the j side, a_i W - g1 h_i.r); the exact
+    derivatives of F_h (checked against :func:`autodiff_forces` in the tests).  Cached by
+    (physics, N): engines of the same system share one compiled function per K.
+    ``sequential``: the K images one after the other inside the call (``lax.map``: the
+    temporaries of one image; the CPU's choice), else all at once (``vmap``: the GPU's)."""
+    w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
+    f_of, df_of = bulk_f(ph.fe)
+    kappa, pb = ph.kappa, ph.pb
+    seg = jax.ops.segment_sum
+
+    def segI(x, I):
+        return seg(x, I, n, indices_are_sorted=True)
+
+    def one(m, p, I, J, dx, w, g1, g2, nd, eps):
+        mi, mj = m[I], m[J]
+        rho = m * w0 + segI(mj * w, I) + seg(mi * w, J, n)
+        gw = -g1[:, None] * dx  # grad W(r_i - r_j)
+        g = segI(mj[:, None] * gw, I) - seg(mi[:, None] * gw, J, n)
+        gg = jnp.sum(g * g, axis=1)
+        f = f_of(rho) - pb
+        pr = rho * df_of(rho) - f
+        ir = 1.0 / rho
+        a = m * (pr - 0.5 * kappa * gg) * ir * ir
+        h = (kappa * m * ir)[:, None] * g
+        mudir = (f + 0.5 * kappa * gg) * ir
+        D = m * nd - rho
+        Dn = D / nd
+        a = a - eps * Dn
+        b = eps * Dn * (m - 0.5 * Dn)
+        F = jnp.sum(m * mudir + 0.5 * eps * D * Dn)
+        mudir = mudir + eps * D
+        ai, aj, hi, hj = a[I], a[J], h[I], h[J]
+        u = mj[:, None] * hi - mi[:, None] * hj
+        cr = g1 * (ai * mj + aj * mi + b[I] + b[J]) - g2 * jnp.sum(dx * u, axis=1)
+        fp = cr[:, None] * dx + g1[:, None] * u
+        fc = segI(fp, I) - seg(fp, J, n)
+        mu = (mudir + a * w0 + segI(aj * w + g1 * jnp.sum(hj * dx, axis=1), I)
+              + seg(ai * w - g1 * jnp.sum(hi * dx, axis=1), J, n))
         if ph.eta is None:
             ff = jnp.zeros_like(fc)
         else:
             (ev, el), (r1, r2) = ph.eta, ph.etarho
             eta = jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
             v = p / m[:, None]
-            rsq = jnp.sum(dx * dx, axis=1)
-            gam = m[I] * m[J] * g1_of(rsq) / (rho[I] * rho[J]) * 0.5 * (eta[I] + eta[J])
+            gam = mi * mj * g1 / (rho[I] * rho[J]) * 0.5 * (eta[I] + eta[J])
             vij = v[I] - v[J]
-            evr = jnp.sum(dx * vij, axis=1) / rsq
+            evr = jnp.sum(dx * vij, axis=1) / jnp.sum(dx * dx, axis=1)
             fd = -gam[:, None] * (vij + (ph.dim + 2.0) * evr[:, None] * dx)
-            ff = seg(fd, I, n, indices_are_sorted=True) - seg(fd, J, n)
-        return F, fc, ff, mu, jnp.min(rho)
+            ff = segI(fd, I) - seg(fd, J, n)
+        return F, fc, ff, mu, jnp.stack([jnp.min(rho), jnp.max(rho)])
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, None, None)))
+    def batch(M, P, *geom):
+        if sequential:  # one image after the other inside XLA: temporaries of one image
+            return jax.lax.map(lambda mp: one(mp[0], mp[1], *geom), (M, P))
+        return jax.vmap(one, in_axes=(0, 0) + (None,) * 8)(M, P, *geom)
+
+    return jax.jit(batch)
