@@ -284,3 +284,34 @@ def test_array_engine_refuses_densities_as_the_pair_style():
     M[1, 5] = -30.0
     with pytest.raises(RuntimeError, match="not positive"):
         eng.evaluate_images(M, np.zeros((2, len(x), 2)))
+
+
+def test_two_ranks_with_the_array_engine_give_its_serial_path(tmp_path):
+    """``mpirun -np 2``: each rank evaluates its block of images with its own array engine
+    (one image after the other inside the compiled call, so an image's numbers do not
+    depend on the block it is in): the path file equals the serial one bit for bit."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import TINY_SCENE
+    from pyworkflow.io import pathfile
+
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY_SCENE.rstrip("\n") + '\nengine = "array"\ndevice = "cpu"\n')
+    env = dict(os.environ, PYTHONPATH=root)
+    env.pop("PMI_SIZE", None)
+    files = {}
+    for np_ in (1, 2):
+        out = tmp_path / f"np{np_}.h5"
+        cmd = [sys.executable, "-m", "pyworkflow", "path", str(scene), "-o", str(out), "--quiet"]
+        r = subprocess.run(([mpirun, "-np", "2"] if np_ == 2 else []) + cmd,
+                           capture_output=True, text=True, env=env, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        files[np_] = pathfile.read(str(out))
+    a, b = files[1], files[2]
+    assert a.iteration == b.iteration and a.barrier == b.barrier
+    for k in ("mass", "momentum", "energy"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
