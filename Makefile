@@ -12,7 +12,7 @@ SCENE   ?= inputs/scenes/droplet-2d-small.toml
 NAME    := $(basename $(notdir $(SCENE)))
 OUT     ?= out
 
-.PHONY: install run test bench demo-lmp clean mutations
+.PHONY: install run test bench bench-engines demo-lmp clean mutations
 
 $(STAMP): Makefile
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -45,6 +45,11 @@ test: install
 bench: install
 	$(VPY) analysis/bench_pair.py
 	$(VPY) analysis/bench_path.py $(BENCH)
+
+# The image engines at fixed positions: LAMMPS multi-image against the array engine (JAX),
+# ARGS e.g. "--n 2500 10000 40000 --images 16 32 --device gpu" (analysis/bench_engines.py).
+bench-engines: install
+	$(VPY) analysis/bench_engines.py $(ARGS)
 
 # Mutation check (not in CI): plants each bug of analysis/mutations.toml in a temporary
 # copy and runs its mapped tests; fails if one survives.  ARGS=--all: the whole suite.
