@@ -7,8 +7,9 @@ Not a test: it prints a table.  Set-up: the main job's physics (droplet-2d-small
 spacing 0.5, sigma 0.6, cutoff 3 sigma, tapered kernel, friction eta = 3, the scene's
 automatic penalty) on a square periodic lattice of N particles (box side 0.5 sqrt(N));
 K images of random masses and momenta around a droplet.  Each (engine, N, K) runs in
-its own process (``--one``), so that its peak memory (ru_maxrss, minus the process's
-after the imports and the set-up) is its own.  What is timed: ``evaluate_images(M, P,
+its own process (``--one``); its peak memory is the peak RSS during the timed calls
+above the RSS before them (after the set-up and the first call, which compiles; Linux
+/proc/self/clear_refs resets the peak), i.e. what the evaluations add.  What is timed: ``evaluate_images(M, P,
 want_mu=True)`` (every image's F^C, -R v, mu, F_h), the best of ``--repeat`` calls after
 one warm-up call (the array engine's first call compiles: printed separately).
 
@@ -34,8 +35,23 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _rss_mb():
+def _status_mb(key):
+    """VmRSS or VmHWM of this process (MB), from /proc/self/status."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) / 1024.0
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _reset_peak():
+    """Reset the peak RSS (VmHWM) to the current RSS (Linux: clear_refs 5); False if not."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
 
 
 def one(engine: str, n: int, K: int, repeat: int, device: str, dump: str | None):
@@ -68,16 +84,18 @@ def one(engine: str, n: int, K: int, repeat: int, device: str, dump: str | None)
     else:
         eng = MultiImageEngine(box, x, pair, images=K)
         where = "cpu (LAMMPS, 1 rank)"
-    base = _rss_mb()
     t = time.perf_counter()
-    fr = eng.evaluate_images(M, P, want_mu=True)
+    fr = eng.evaluate_images(M, P, want_mu=True)  # the array engine compiles here
     first = time.perf_counter() - t
+    del fr
+    _reset_peak()
+    base = _status_mb("VmRSS")
     best = float("inf")
     for _ in range(repeat):
         t = time.perf_counter()
         fr = eng.evaluate_images(M, P, want_mu=True)
         best = min(best, time.perf_counter() - t)
-    peak = _rss_mb() - base
+    peak = _status_mb("VmHWM") - base
     if dump:
         np.save(dump, np.asarray(fr.fc))
     eng.close()
