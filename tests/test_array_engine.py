@@ -13,7 +13,7 @@ transposed factor misses by O(1e-3 .. 1).  Images differ (random masses around a
 droplet and random momenta), so that a mix-up of images would show.
 
 A whole path: with the explicit steppers (string and endpoints) the path of the array
-engine equals the LAMMPS one in iterations and barrier to 1e-10 (measured 2e-13).  With
+engine equals the LAMMPS one in iterations and barrier to 1e-10 (measured 1.6e-13).  With
 the default steppers (Anderson, L-BFGS endpoint) the iteration counts agree too, but the
 minimizer amplifies the round-off (endpoint B's masses are fixed only to ~sqrt(eps) by
 its energy: measured 4e-9 in the barrier), so that comparison is not an equality test.
