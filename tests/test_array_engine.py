@@ -13,7 +13,7 @@ transposed factor misses by O(1e-3 .. 1).  Images differ (random masses around a
 droplet and random momenta), so that a mix-up of images would show.
 
 A whole path: with the explicit steppers (string and endpoints) the path of the array
-engine equals the LAMMPS one in iterations and barrier to 1e-10 (measured 2e-13).  With
+engine equals the LAMMPS one in iterations and barrier to 1e-10 (measured 1.6e-13).  With
 the default steppers (Anderson, L-BFGS endpoint) the iteration counts agree too, but the
 minimizer amplifies the round-off (endpoint B's masses are fixed only to ~sqrt(eps) by
 its energy: measured 4e-9 in the barrier), so that comparison is not an equality test.
@@ -236,3 +236,82 @@ def test_path_with_array_engine_equals_lammps_path(tmp_path):
     assert abs(a.barrier - b.barrier) <= 1e-10 * abs(a.barrier)
     assert np.abs(a.mass - b.mass).max() <= 1e-10 * np.abs(a.mass).max()
     assert np.abs(a.momentum - b.momentum).max() <= 1e-10 * np.abs(a.momentum).max()
+
+
+@pytest.mark.parametrize("case", ["tapered-penalty-friction", "gaussian-unequal-eta-pb",
+                                  "vdw-etarho"])
+def test_explicit_forces_equal_autodiff_of_the_energy(case):
+    """The engine's explicit two-pass forces equal reverse-mode autodiff of F_h itself
+    (pyworkflow.arrays.model.energy_function, a definition independent of the pair
+    formula): F^C = -dF_h/dr and mu = dF_h/dm to 1e-12, in 2D and 3D; and the autodiff
+    force itself is checked by a central difference of F_h along a random displacement."""
+    import jax.numpy as jnp
+
+    from pyworkflow.arrays import model
+
+    pair = CASES_2D[case]
+    for box in (BOX2, BOX3):
+        x = square_lattice(box, 0.5)
+        M, P = _states(box, x, 2, 11)
+        eng = ArrayEngine(box, x, pair, masses=M[0], device="cpu")
+        fr = eng.evaluate_images(M, P, want_mu=True)
+        I, J, DX = eng._geom[:3]
+        forces = model.autodiff_forces(eng.physics, eng.n)
+        for k in range(2):
+            F, fc, mu = (np.asarray(a) for a in forces(jnp.asarray(M[k]), DX, I, J, eng.stabilize))
+            assert abs(F - fr.free_energy[k]) <= TOL * abs(F)
+            assert np.abs(fc - fr.fc[k]).max() <= TOL * np.abs(fc).max()
+            assert np.abs(mu - fr.mu[k]).max() <= TOL * np.abs(mu).max()
+        # central difference of F_h(m, dx(r)) along a random displacement of the atoms
+        energy = model.energy_function(eng.physics, eng.n)
+        rng = np.random.default_rng(2)
+        dr = rng.standard_normal(x.shape)
+        Ii, Jj = np.asarray(I), np.asarray(J)
+        h = 1e-5
+        Fp = float(energy(jnp.asarray(M[0]), DX + h * (dr[Ii] - dr[Jj]), I, J, eng.stabilize)[0])
+        Fm = float(energy(jnp.asarray(M[0]), DX - h * (dr[Ii] - dr[Jj]), I, J, eng.stabilize)[0])
+        fd = -(Fp - Fm) / (2 * h)
+        assert abs(fd - np.sum(fr.fc[0] * dr)) <= 1e-7 * np.abs(fr.fc[0]).sum()
+
+
+def test_array_engine_refuses_densities_as_the_pair_style():
+    x = square_lattice(BOX2, 0.5)
+    eng = ArrayEngine(BOX2, x, CASES_2D["vdw-etarho"], masses=np.full(len(x), 0.3), device="cpu")
+    M = np.full((2, len(x)), 0.3)
+    M[1, 5] = 5.0  # rho ~ 5.6 > 1/b = 4 at atom 5 in image 1
+    with pytest.raises(RuntimeError, match="van der Waals limit"):
+        eng.evaluate_images(M, np.zeros((2, len(x), 2)))
+    M[1, 5] = -30.0
+    with pytest.raises(RuntimeError, match="not positive"):
+        eng.evaluate_images(M, np.zeros((2, len(x), 2)))
+
+
+def test_two_ranks_with_the_array_engine_give_its_serial_path(tmp_path):
+    """``mpirun -np 2``: each rank evaluates its block of images with its own array engine
+    (one image after the other inside the compiled call, so an image's numbers do not
+    depend on the block it is in): the path file equals the serial one bit for bit."""
+    import os
+    import subprocess
+    import sys
+
+    from conftest import TINY_SCENE
+    from pyworkflow.io import pathfile
+
+    mpirun = os.path.join(os.path.dirname(sys.executable), "mpirun")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY_SCENE.rstrip("\n") + '\nengine = "array"\ndevice = "cpu"\n')
+    env = dict(os.environ, PYTHONPATH=root)
+    env.pop("PMI_SIZE", None)
+    files = {}
+    for np_ in (1, 2):
+        out = tmp_path / f"np{np_}.h5"
+        cmd = [sys.executable, "-m", "pyworkflow", "path", str(scene), "-o", str(out), "--quiet"]
+        r = subprocess.run(([mpirun, "-np", "2"] if np_ == 2 else []) + cmd,
+                           capture_output=True, text=True, env=env, timeout=300)
+        assert r.returncode == 0, r.stderr[-2000:]
+        files[np_] = pathfile.read(str(out))
+    a, b = files[1], files[2]
+    assert a.iteration == b.iteration and a.barrier == b.barrier
+    for k in ("mass", "momentum", "energy"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
