@@ -11,7 +11,7 @@ the fixed-position fields (DESIGN.md §8, issue 22), from the string's path.
    (:class:`pyworkflow.path.mam_fluid.FluidSystem`), one round of ``path.gmam_inner``
    L-BFGS iterations after another, up to ``path.gmam_rounds``.
 3. After every round the file ``OUT`` is written (a checkpoint: the path, the
-   multiplier and penalty of the end condition, the history); ``--resume`` continues
+   multiplier and penalty of the end condition, the segment durations, the history); ``--resume`` continues
    from it with the same numbers as an uninterrupted run.  Converged when the end
    condition holds to ``GAP_TOL`` and the action changed by less than
    ``path.gmam_tol`` (relative) over a round.
@@ -21,7 +21,8 @@ rate is S / kT), ``images/time``, and in group ``mam``: ``action_string`` (the
 string's path's action by :func:`pyworkflow.path.action.path_action`), ``crossing``
 (the image from which the rest of the path adds less than 1e-3 of S: where the path has
 crossed into the basin of B; the quasi-potential barrier is the action up to it,
-attribute ``quasi_potential``), ``lam``, ``mu``, ``gap``, ``rounds``.  ``barrier`` is
+attribute ``quasi_potential``), ``lam``, ``tau`` (the durations, (K-1,)), ``mu``,
+``gap``, ``rounds``.  ``barrier`` is
 H at the highest image minus H at A along the minimum action path, as for the string.
 """
 
@@ -87,10 +88,11 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
     su = setup(_array_scene(scene))
     try:
         fs = FluidSystem(su.flow)
+        fs.reference(st.mass[0])  # the metric's preconditioner at A, whatever round starts
         old = pathfile.read_checked(out) if resume and os.path.exists(out) else None
         if old is not None and old.method == "gmam" and old.mam is not None and old.time is not None:
             K = len(old.mass)
-            path = M.Path(old.mass.copy(), old.momentum.reshape(K, -1).copy(), np.diff(old.time))
+            path = M.Path(old.mass.copy(), old.momentum.reshape(K, -1).copy(), np.array(old.mam["tau"]))
             lam, mu = np.array(old.mam["lam"]), float(old.mam["mu"])
             done, hist = int(old.mam["rounds"]), {k: list(v) for k, v in old.history.items()}
             S_string = float(old.mam["action_string"])
@@ -163,7 +165,7 @@ def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converge
         residual_A=st.residual_A, residual_B=st.residual_B, method="gmam", update="",
         scene=scene.source, history={kk: list(v) for kk, v in hist.items()}, dt=float("nan"),
         stabilize=su.engine.stabilize, action=float(np.sum(dS)), time=path.time,
-        mam={"lam": np.asarray(lam, dtype=float), "mu": float(mu), "gap": float(r.gap),
+        mam={"lam": np.asarray(lam, dtype=float), "tau": np.asarray(path.tau, dtype=float), "mu": float(mu), "gap": float(r.gap),
              "rounds": int(rounds), "action_string": float(S_string), "crossing": kc,
              "quasi_potential": float(np.sum(dS[:kc]))},
         phase="final" if converged else "gmam")
