@@ -13,9 +13,12 @@ above the RSS before them (after the set-up and the first call, which compiles; 
 want_mu=True)`` (every image's F^C, -R v, mu, F_h), the best of ``--repeat`` calls after
 one warm-up call (the array engine's first call compiles: printed separately).
 
-Columns: µs per particle-image (wall time / (N K)); the array engine's compile seconds;
-peak memory in MB and in bytes per particle-image; the largest relative difference
-between the engines' F^C (same state; checks the run).
+Columns: µs per particle-image (wall time / (N K)); the first call's seconds (the array
+engine compiles there); "peak MB", "B/(N K)": what the timed calls add to the memory
+(MB, bytes per particle-image; buffers the first call left for reuse are not counted);
+"total MB": the process's peak above its RSS after the imports (set-up, LAMMPS instance,
+XLA's compilation); the largest relative difference between the engines' F^C (same
+state; checks the run).
 
 Usage: .venv/bin/python analysis/bench_engines.py [--n 2500 10000] [--images 16]
        [--repeat 3] [--device cpu|gpu|auto] [--xla-threads T] [--engines lammps,array]
@@ -75,6 +78,9 @@ def one(engine: str, n: int, K: int, repeat: int, device: str, dump: str | None)
     M = (rho * 0.25)[None] * rng.uniform(0.9, 1.1, (K, n))
     P = 0.2 * M[:, :, None] * rng.standard_normal((K, n, 2))
     if engine == "array":
+        import jax  # noqa: F401  (in the baseline: imports are not the engine's memory)
+    rss0 = _status_mb("VmRSS")
+    if engine == "array":
         import jax  # noqa: F401  (imported before the baseline memory)
 
         from pyworkflow.arrays.engine import ArrayEngine
@@ -88,6 +94,7 @@ def one(engine: str, n: int, K: int, repeat: int, device: str, dump: str | None)
     fr = eng.evaluate_images(M, P, want_mu=True)  # the array engine compiles here
     first = time.perf_counter() - t
     del fr
+    hwm_setup = _status_mb("VmHWM")  # set-up and first call (XLA's compilation included)
     _reset_peak()
     base = _status_mb("VmRSS")
     best = float("inf")
@@ -96,11 +103,13 @@ def one(engine: str, n: int, K: int, repeat: int, device: str, dump: str | None)
         fr = eng.evaluate_images(M, P, want_mu=True)
         best = min(best, time.perf_counter() - t)
     peak = _status_mb("VmHWM") - base
+    total = max(_status_mb("VmHWM"), hwm_setup) - rss0
     if dump:
         np.save(dump, np.asarray(fr.fc))
     eng.close()
     print(json.dumps(dict(engine=engine, where=where, n=n, K=K, us=best / (n * K) * 1e6,
-                          first=first, peak_mb=peak, bytes_per=peak * 2**20 / (n * K))))
+                          first=first, peak_mb=peak, bytes_per=peak * 2**20 / (n * K),
+                          total_mb=total)))
 
 
 def main(argv=None):
@@ -127,7 +136,7 @@ def main(argv=None):
     import numpy as np
 
     print(f"{'engine':8s} {'where':22s} {'N':>7s} {'K':>3s} {'us/(N K)':>9s} {'first s':>8s} "
-          f"{'peak MB':>8s} {'B/(N K)':>8s} {'max|dF^C|/max|F^C|':>19s}")
+          f"{'peak MB':>8s} {'B/(N K)':>8s} {'total MB':>8s} {'max|dF^C|/max|F^C|':>19s}")
     tmp = tempfile.mkdtemp(prefix="bench-engines-")
     for n in a.n:
         for K in a.images:
@@ -149,7 +158,8 @@ def main(argv=None):
                 else:
                     diff = f"{np.abs(fc - ref).max() / np.abs(ref).max():.1e}"
                 print(f"{r['engine']:8s} {r['where']:22s} {r['n']:7d} {r['K']:3d} {r['us']:9.3f} "
-                      f"{r['first']:8.2f} {r['peak_mb']:8.1f} {r['bytes_per']:8.0f} {diff:>19s}",
+                      f"{r['first']:8.2f} {r['peak_mb']:8.1f} {r['bytes_per']:8.0f} {r['total_mb']:8.1f} "
+                      f"{diff:>19s}",
                       flush=True)
     return 0
 
