@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The device check of the array engine (issue 24), for a machine with an NVIDIA GPU.
-# Not run yet (no GPU was lent to the session that wrote it).  One script, a few minutes:
+# Not run yet (no GPU was lent to the session that wrote it).  One script, at most 9 minutes
+# (each part under its own timeout; a failed part is reported and the rest still runs):
 #   bash analysis/device_engines.sh [PYTHON]      (default: .venv/bin/python)
 # Needs, in that Python: the installed project (make install), and JAX with CUDA
 # ("jax[cuda12]" in place of "jax[cpu]"; the device machine has no network, so bring a
@@ -19,9 +20,15 @@ jax.config.update("jax_enable_x64", True)
 print("jax", jax.__version__, "devices:", jax.devices())
 PYEOF
 export OMP_NUM_THREADS=1
+fail=0
+run() { "$@" || { echo "(failed or timed out: $*)"; fail=1; }; }
+echo "== equality with LAMMPS (1e-12) and run-to-run bits on the GPU, then with deterministic scatters"
+run timeout 90 "$PY" analysis/device_check_array.py --device gpu
+XLA_FLAGS=--xla_gpu_deterministic_ops=true run timeout 90 "$PY" analysis/device_check_array.py --device gpu
 echo "== GPU: array engine (path.device = gpu) against LAMMPS multi-image, 1 rank"
-timeout 420 "$PY" analysis/bench_engines.py --device gpu --n 2500 10000 40000 160000 --images 16 32 --repeat 5
-echo "== GPU, K = 64 (array engine only)"
-timeout 120 "$PY" analysis/bench_engines.py --device gpu --engines array --n 40000 160000 --images 64 --repeat 5
+run timeout 240 "$PY" analysis/bench_engines.py --device gpu --n 2500 10000 40000 --images 16 32 --repeat 5
+echo "== GPU, larger (array engine only)"
+run timeout 60 "$PY" analysis/bench_engines.py --device gpu --engines array --n 160000 --images 16 32 64 --repeat 3
 echo "== CPU reference rows (array engine on the host CPU)"
-timeout 120 "$PY" analysis/bench_engines.py --device cpu --n 10000 40000 --images 32 --repeat 2
+run timeout 60 "$PY" analysis/bench_engines.py --device cpu --n 10000 40000 --images 32 --repeat 2
+exit $fail
