@@ -205,7 +205,15 @@ def _action(a):
     print(f"endpoint A: |b| downhill {down:.3g}, adjoint {adj:.3g} = {adj / bmax:.3g} of the largest "
           f"rate along the path (0 for a gradient system); segments at the geometric duration: "
           f"{act.geometric}")
-    if not st.converged:
+    if st.method == "gmam":
+        print(f"minimum action path (gmam): its own discrete action S {st.action:.6g} over time "
+              f"{st.time[-1]:.4g} (the mass equation exact), the string's path "
+              f"{st.mam['action_string']:.6g}, quasi-potential to image {st.mam['crossing']} "
+              f"{st.mam['quasi_potential']:.6g}, {st.iteration} rounds")
+    if not st.converged and st.method == "gmam":
+        _warn(f"{a.pathfile} is not converged ({st.iteration} rounds of the minimum action "
+              f"method): continue it with path --method gmam --resume")
+    elif not st.converged:
         _warn(f"{a.pathfile} is not converged (phase {st.phase or 'unknown'!r}, iteration "
               f"{st.iteration}, relative residual {st.residual:.3g} > path.tol = "
               f"{sc.path.tol}): this is the action of an unconverged string, not of the minimum "

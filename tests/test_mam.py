@@ -63,6 +63,26 @@ def test_objective_gradient_against_finite_differences():
         assert np.max(np.abs(g - fd)) < 1e-5 * np.max(np.abs(fd))
 
 
+def test_exact_end_condition_and_its_gradient():
+    """With the end masses built in (Problem.exact: the last interior image's momentum
+    absorbs the mass mismatch through C's pseudo-inverse) q_{K-1} = q_B to round-off,
+    and the gradient equals central differences (step 1e-5: truncation ~1e-10) to 1e-8
+    relative (measured 2e-11)."""
+    rng = np.random.default_rng(3)
+    for system, path in ((LIN, bump_path(LIN, 12, 4.0, np.zeros(2), LIN_Q, np.zeros(2), LIN_P, LIN.Cm)),
+                         (DoubleWell(g=0.5, c=0.7), scalar_bump(DoubleWell(g=0.5, c=0.7), 12, -1.0, 0.0)),
+                         (LIN, bump_path(LIN, 4, 4.0, np.zeros(2), LIN_Q, np.zeros(2), LIN_P, LIN.Cm))):
+        prob = M.Problem(system, path.Q[0], path.P[0], path.Q[-1] + 0.1, path.P[-1], len(path.P),
+                         exact=True)
+        z = prob.pack(path) + 0.05 * rng.standard_normal(len(prob.pack(path)))
+        built = prob.unpack(z)
+        assert np.max(np.abs(built.Q[-1] - prob.qB)) < 1e-13
+        f = lambda x: M.objective_exact(x, prob)[0]  # noqa: E731
+        fd = np.array([(f(z + 1e-5 * e) - f(z - 1e-5 * e)) / 2e-5 for e in np.eye(len(z))])
+        g = M.objective_exact(z, prob)[1]
+        assert np.max(np.abs(g - fd)) < 1e-8 * np.max(np.abs(fd))
+
+
 @pytest.mark.parametrize("K, tol", [(20, 6e-3), (40, 1.5e-3)])
 def test_overdamped_oscillator_reaches_its_energy(K, tol):
     """V(1, 0) = k/2 = 1: measured 4.5e-3 (20 images), 1.1e-3 (40); the error of the

@@ -23,7 +23,11 @@ Discretization (midpoint rule): images x_0 .. x_{K-1}, segment durations tau_k >
 bars the segment midpoints.  The unknowns are the interior momenta p_1 .. p_{K-2} and
 s_k = ln tau_k; the masses follow from the constraint, q_k = q_0 + sum_{j<k} tau_j C
 pbar_j, so every iterate satisfies the mass equation exactly, and the end condition
-q_{K-1} = q_B is kept by an augmented Lagrangian.  Minimized by L-BFGS with the exact
+q_{K-1} = q_B is kept by an augmented Lagrangian (or, ``exact=True``, built in: the last
+interior image's momentum takes the correction C^+ v that lands on q_B,
+:meth:`Problem.unpack_exact`; measured on the 4-D linear system: as accurate at 20 images
+in half the iterations, but 7x less accurate at 40 within 20,000 iterations, so the
+Lagrangian is the default).  Minimized by L-BFGS with the exact
 gradient of the discrete action (:func:`objective`; adjoint of the cumulative sum), the
 momenta preconditioned by the action's stiff part (:class:`Preconditioner`).  The
 durations are free, so the images place themselves (measured: arc lengths within
@@ -84,6 +88,21 @@ class System:
         (default: all; the fluid keeps each image's total momentum)."""
         return G
 
+    def C_solve(self, r, npp: int):
+        """The smallest allowed momentum dp (npp,) with C dp = r (r (nq,) in the range
+        of C): the correction that puts the last image's masses on q_B.  Default: the
+        pseudo-inverse of the dense C (small systems)."""
+        return self._C_pinv(npp) @ r
+
+    def C_solve_T(self, g, npp: int):
+        """The adjoint of :meth:`C_solve`: <g, C_solve(r)> = <C_solve_T(g), r>, (nq,)."""
+        return self._C_pinv(npp).T @ g
+
+    def _C_pinv(self, npp):
+        if getattr(self, "_Cp", None) is None:
+            self._Cp = np.linalg.pinv(self.C(np.eye(npp)).T)  # (npp, nq)
+        return self._Cp
+
     def weights(self, nq, np_):
         return np.ones(nq), np.ones(np_)
 
@@ -141,12 +160,35 @@ class Problem:
         if self.lam is None:
             self.lam = np.zeros_like(self.qA)
 
+    exact: bool = False  # the end masses by construction (unpack_exact) instead of the
+    # augmented Lagrangian
+
     def unpack(self, z) -> Path:
+        if self.exact:
+            return self.unpack_exact(z)[0]
         npp = len(self.pA)
         n = (self.K - 2) * npp
         P = np.concatenate([self.pA[None], z[:n].reshape(self.K - 2, npp), self.pB[None]])
         tau = np.exp(z[n:])
         return Path(integrate_q(self.qA, P, tau, self.system), P, tau)
+
+    def unpack_exact(self, z):
+        """The path of z with the end condition built in: the last interior image's
+        momentum p_{K-2} = Pi u_{K-2} + C_solve(v), v the mass rate that brings q_{K-1}
+        to q_B exactly (Pi: the projector on the allowed momenta with C dp = 0).
+        Returns (path, v)."""
+        sysm, K = self.system, self.K
+        npp = len(self.pA)
+        n = (K - 2) * npp
+        P = np.concatenate([self.pA[None], z[:n].reshape(K - 2, npp), self.pB[None]])
+        tau = np.exp(z[n:])
+        Q = integrate_q(self.qA, P[:-2], tau[:-2], sysm) if K > 3 else self.qA[None]
+        ta, tb = tau[-2], tau[-1]
+        X = self.qB - Q[-1] - 0.5 * ta * sysm.C(P[-3][None])[0] - 0.5 * tb * sysm.C(P[-1][None])[0]
+        v = 2.0 * X / (ta + tb)
+        u = P[-2]
+        P[-2] = u - sysm.C_solve(sysm.C(u[None])[0], npp) + sysm.C_solve(v, npp)
+        return Path(integrate_q(self.qA, P, tau, sysm), P, tau), v
 
     def pack(self, path: Path):
         return np.concatenate([path.P[1:-1].ravel(), np.log(path.tau)])
@@ -190,6 +232,42 @@ def objective(z, prob: Problem):
     gP[:-1] += 0.5 * CH
     grad = np.concatenate([sysm.project_p(gP[1:-1]).ravel(), tau * gtau])
     return L, grad
+
+
+def objective_exact(z, prob: Problem):
+    """The action S of :meth:`Problem.unpack_exact` (the end condition exact) and its
+    gradient with respect to z = (interior u, ln tau): :func:`objective` of the built
+    path, then the chain rule through the last interior image's correction."""
+    sysm, K = prob.system, prob.K
+    npp = len(prob.pA)
+    n = (K - 2) * npp
+    path, v = prob.unpack_exact(z)
+    P, tau = path.P, path.tau
+    free = Problem(sysm, prob.qA, prob.pA, prob.qB, prob.pB, K, lam=np.zeros_like(prob.qA), mu=0.0)
+    S, g = objective(free.pack(path), free)
+    gP = g[:n].reshape(K - 2, npp).copy()
+    gtau = g[n:] / tau
+    g2 = gP[-1].copy()
+    # p_{K-2} = u - G C u + G v: d/du = (I - C^T G^T) g2, and g_v = G^T g2
+    gv = sysm.C_solve_T(g2, npp)
+    gP[-1] = g2 - sysm.CT(gv[None])[0]
+    # v = 2 (q_B - q_{K-3} - ta/2 C p_{K-3} - tb/2 C p_{K-1}) / (ta + tb)
+    ta, tb = tau[-2], tau[-1]
+    s = ta + tb
+    Cp3, Cp1 = sysm.C(P[-3][None])[0], sysm.C(P[-1][None])[0]
+    gtau[-2] += float(gv @ (-v / s - Cp3 / s))
+    gtau[-1] += float(gv @ (-v / s - Cp1 / s))
+    if K > 3:
+        gP[-2] += -(ta / s) * sysm.CT(gv[None])[0]  # p_{K-3} is interior
+    eq = -(2.0 / s) * gv  # d/dq_{K-3}; q_{K-3} = q_0 + sum_{j < K-3} tau_j C pbar_j
+    if K > 3:  # segments j = 0 .. K-4 feed q_{K-3}; image i is row i - 1 of gP
+        Pm = 0.5 * (P[1:K - 2] + P[:K - 3])
+        gtau[:K - 3] += sysm.C(Pm) @ eq
+        CTe = sysm.CT(eq[None])[0]
+        gP[:K - 3] += 0.5 * tau[:K - 3, None] * CTe[None]  # image j + 1 of segment j
+        gP[:K - 4] += 0.5 * tau[1:K - 3, None] * CTe[None]  # image j (>= 1) of segment j
+    gP = sysm.project_p(gP)
+    return S, np.concatenate([gP.ravel(), tau * gtau])
 
 
 def redistribute(path: Path, system: System) -> Path:
@@ -328,14 +406,14 @@ def _objective_u(z, prob: Problem, pre: Preconditioner):
     zp = np.concatenate([pre.to_p(U).ravel(), z[n:]])
     if np.any(zp[n:] > 700.0):  # exp would overflow: a duration beyond any scale
         raise Infeasible("a segment duration overflowed")
-    L, g = objective(zp, prob)
+    L, g = (objective_exact if prob.exact else objective)(zp, prob)
     gu = pre.grad_u(g[:n].reshape(prob.K - 2, npp)).ravel()
     return L, np.concatenate([gu, g[n:]])
 
 
 def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inner: int = 300,
                     gtol: float = 1e-9, gap_tol: float = 1e-8, stol: float = 1e-10,
-                    mu: float = None, spread: bool = False, lam=None) -> Result:
+                    mu: float = None, spread: bool = False, lam=None, exact: bool = False) -> Result:
     """Minimize the discrete action from ``path0`` (its first and last momenta and its
     first masses stay; the last masses are held at ``qB``, default ``path0.Q[-1]``).
 
@@ -353,7 +431,7 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
     S0 = max(abs(action(path0, system)), 1e-12)
     prob = Problem(system, path0.Q[0].copy(), path0.P[0].copy(), qB, path0.P[-1].copy(), K,
                    mu=(10.0 * S0 / span**2) if mu is None else mu,
-                   lam=None if lam is None else np.array(lam, dtype=float))
+                   lam=None if lam is None else np.array(lam, dtype=float), exact=exact)
     path = redistribute(path0, system) if spread else path0
     hist, its, prev = [], 0, None
     gap = np.inf if lam is None else float(np.linalg.norm(prob.end_gap(path0))) / span
@@ -369,10 +447,11 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
         z[:n] = pre.to_p(z[:n].reshape(K - 2, npp)).ravel()
         path = prob.unpack(z)
         g = prob.end_gap(path)
-        prob.lam = prob.lam + prob.mu * g
         new_gap = float(np.linalg.norm(g)) / span
-        if new_gap > 0.25 * gap:
-            prob.mu *= 10.0
+        if not exact:
+            prob.lam = prob.lam + prob.mu * g
+            if new_gap > 0.25 * gap:
+                prob.mu *= 10.0
         if spread:
             path = redistribute(path, system)
         gap = new_gap

@@ -136,6 +136,17 @@ class FluidSystem(System):
         gm, gp = self._vjp(Q, P, W)
         return np.asarray(gm), np.asarray(gp)
 
+    def _C_pinv(self, npp):
+        """The pseudo-inverse of C on momenta of zero total (dense: small scenes; the
+        exact end condition of :meth:`pyworkflow.path.mam.Problem.unpack_exact`)."""
+        if getattr(self, "_Cp", None) is None:
+            if npp > 8000:
+                raise ValueError(f"the exact end condition needs a dense C^+ of {npp} momenta: "
+                                 f"use the augmented Lagrangian (exact=False)")
+            Cz = self.C(self.project_p(np.eye(npp))).T  # C on zero-total momenta, (N, N d)
+            self._Cp = np.linalg.pinv(Cz)
+        return self._Cp
+
     def project_p(self, G):
         """G (K, N d) with each image's total momentum component removed."""
         Gr = G.reshape(len(G), self.n, self.d)

@@ -352,7 +352,19 @@ def fig_profile(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
 
 # -- figure 3: convergence history ------------------------------------------------------
 
+# what the history holds, by method: (residual's label, value's label, value axis, x label, title)
+_HISTORY = {
+    "gmam": ("relative change of the action per round", "action S of the iterate",
+             f"action S [{U_E}]", "round", "convergence of the minimum action method"),
+}
+_HISTORY_STRING = ("relative normal residual", "H_TS − H_A of the iterate", f"barrier [{U_E}]",
+                   "iteration", "convergence of the string")
+
+
 def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
+    lab_res, lab_val, ax_val, ax_x, title = _HISTORY.get(st.method, _HISTORY_STRING)
+    if st.method == "gmam":
+        tol = sc.path.gmam_tol
     res = np.asarray(st.history.get("residual", []), dtype=float)
     bar = np.asarray(st.history.get("barrier", []), dtype=float)
     wall = np.asarray(st.history.get("wall_time", []), dtype=float)
@@ -367,7 +379,8 @@ def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
     it = np.arange(it_end - n + 1, it_end + 1)
     if len(res):
         good = np.isfinite(res) & (res > 0)
-        ax1.semilogy(it[:len(res)][good], res[good], "-", color="C0", lw=1.3, label="relative normal residual")
+        ax1.semilogy(it[:len(res)][good], res[good], "-o" if len(res) < 30 else "-", color="C0", lw=1.3,
+                     ms=3, label=lab_res)
         if tol is not None:
             ax1.axhline(tol, color=TS_COLOR, ls="--", lw=1, label=f"tolerance {tol:g}")
         ax1.legend(loc="upper right", fontsize=9)
@@ -380,16 +393,20 @@ def fig_history(st: PF.PathState, sc: S.Scene, out, tol=None) -> str:
     ax1.set_ylabel("residual (relative, dimensionless)")
     ax1.grid(alpha=0.3, which="both")
     if len(bar):
-        ax2.plot(it[:len(bar)], bar, "-", color="C2", lw=1.3, label="H_TS − H_A of the iterate")
-        if math.isfinite(st.barrier):
+        ax2.plot(it[:len(bar)], bar, "-o" if len(bar) < 30 else "-", color="C2", lw=1.3, ms=3,
+                 label=lab_val)
+        if st.mam is not None:
+            ax2.axhline(st.mam["action_string"], color="0.4", ls=":", lw=1,
+                        label=f"the string's path {st.mam['action_string']:.5g} (pyworkflow.path.action)")
+        elif math.isfinite(st.barrier):
             ax2.axhline(st.barrier, color="0.4", ls=":", lw=1, label=f"final barrier {st.barrier:.5g}")
         ax2.legend(loc="best", fontsize=9)
-    ax2.set_ylabel(f"barrier [{U_E}]")
-    ax2.set_xlabel("iteration")
+    ax2.set_ylabel(ax_val)
+    ax2.set_xlabel(ax_x)
     ax2.grid(alpha=0.3)
     wt = f", wall time {wall[-1]:.3g} s" if len(wall) and math.isfinite(wall[-1]) else ""
     meth = f"method {st.method}" + (f", update {st.update}" if st.update else "") if st.method else ""
-    fig.suptitle(_title(sc, st, f"convergence of the string ({meth}{wt})", tol), fontsize=10)
+    fig.suptitle(_title(sc, st, f"{title} ({meth}{wt})", tol), fontsize=10)
     return _savefig(fig, out)
 
 
