@@ -215,12 +215,11 @@ def autodiff_forces(ph: Physics, n: int):
     return jax.jit(forces)
 
 
-@functools.lru_cache(maxsize=16)
-def make_batch(ph: Physics, n: int, sequential: bool = False):
-    """The jitted evaluation of K images for N = ``n`` atoms, the two passes of the pair
-    style written with segment sums over the fixed pair list:
-    ``batch(M, P, I, J, DX, W, G1, G2, ND, eps)`` with M (K, N) masses, P (K, N, d)
-    momenta, the pair list I, J (Pn,), DX (Pn, d), the fixed kernel values W, G1, G2
+def image_function(ph: Physics, n: int):
+    """One image's evaluation (not compiled; differentiable: the minimum action method
+    takes its vector-Jacobian products): ``one(m, p, I, J, DX, W, G1, G2, ND, eps)`` with
+    m (N,), p (N, d) -> (F_h, F^C (N, d), -R v (N, d), mu (N,), (min rho, max rho)); the
+    engine's batch of :func:`make_batch` maps it over K images.  Arguments: masses, momenta, the pair list I, J (Pn,), DX (Pn, d), the fixed kernel values W, G1, G2
     (Pn,) and number densities ND (N,) of :func:`pair_values`, and the penalty eps ->
     (F_h (K,), F^C (K, N, d), -R v (K, N, d), mu (K, N), (min_i rho_i, max_i rho_i) (K, 2)).
 
@@ -229,10 +228,7 @@ def make_batch(ph: Physics, n: int, sequential: bool = False):
     with u = m_j h_i - m_i h_j: F^C on i = [g1 (a_i m_j + a_j m_i + b_i + b_j) - g2 r.u] r
     + g1 u (on j the opposite), mu_i = (f_i + kappa |g_i|^2/2)/rho_i + eps D_i + a_i W(0)
     + sum_j [a_j W_ij + g1 h_j.r_ij] (+ the j side, a_i W - g1 h_i.r); the exact
-    derivatives of F_h (checked against :func:`autodiff_forces` in the tests).  Cached by
-    (physics, N): engines of the same system share one compiled function per K.
-    ``sequential``: the K images one after the other inside the call (``lax.map``: the
-    temporaries of one image; the CPU's choice), else all at once (``vmap``: the GPU's)."""
+    derivatives of F_h (checked against :func:`autodiff_forces` in the tests)."""
     w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
     f_of, df_of = bulk_f(ph.fe)
     kappa, pb = ph.kappa, ph.pb
@@ -278,6 +274,20 @@ def make_batch(ph: Physics, n: int, sequential: bool = False):
             fd = -gam[:, None] * (vij + (ph.dim + 2.0) * evr[:, None] * dx)
             ff = segI(fd, I) - seg(fd, J, n)
         return F, fc, ff, mu, jnp.stack([jnp.min(rho), jnp.max(rho)])
+
+    return one
+
+
+@functools.lru_cache(maxsize=16)
+def make_batch(ph: Physics, n: int, sequential: bool = False):
+    """The jitted evaluation of K images for N = ``n`` atoms: :func:`image_function`
+    mapped over the images, ``batch(M, P, I, J, DX, W, G1, G2, ND, eps)`` with M (K, N),
+    P (K, N, d) -> (F_h (K,), F^C (K, N, d), -R v (K, N, d), mu (K, N), (min, max rho)
+    (K, 2)).  Cached by (physics, N): engines of the same system share one compiled
+    function per K.  ``sequential``: the K images one after the other inside the call
+    (``lax.map``: the temporaries of one image; the CPU's choice), else all at once
+    (``vmap``: the GPU's)."""
+    one = image_function(ph, n)
 
     def batch(M, P, *geom):
         if sequential:  # one image after the other inside XLA: temporaries of one image

@@ -8,8 +8,8 @@
   (F^C replaced by F^mu = m Q^T dF_h/dm with path.force = "chemical"),
   the downhill flow of :class:`pyworkflow.fixedpos.flow.Flow` with s = +1 (the physical
   deterministic dynamics), written in JAX on the array engine's pair geometry
-  (:mod:`pyworkflow.arrays.model`: F^C = -dF_h/dr by autodiff), so that its
-  vector-Jacobian products are exact;
+  (:func:`pyworkflow.arrays.model.image_function`, the engine's own explicit forces and
+  friction), so that its vector-Jacobian products (JAX) are exact;
 * noise: the pair noise on the particle momenta, covariance 2 kT R(m) dt, remapped by B:
   a(m) = B R(m) B^T (the normalization of :mod:`pyworkflow.path.action`: S in energy
   units, the rate S / kT).  a^- xi = B^-T R^+ B^-1 xi, R^+ by conjugate gradients
@@ -41,7 +41,7 @@ class FluidSystem(System):
         import jax.numpy as jnp
         from jax.experimental import sparse as jsp
 
-        from pyworkflow.arrays.model import autodiff_forces
+        from pyworkflow.arrays.model import image_function, kernel_functions
 
         eng = flow.engine
         if not hasattr(eng, "_geom"):
@@ -68,12 +68,11 @@ class FluidSystem(System):
         QTj = [jsp.BCOO.from_scipy_sparse(Qa.T.tocoo()) for Qa in g.Q]
         chemical = flow.chemical
         acc = None if eng.forcing is None else jnp.asarray(eng._acc)
-        forces = autodiff_forces(ph, n)
+        one = image_function(ph, n)  # the engine's explicit forces of one image
+        geom = tuple(jnp.asarray(a) for a in eng._geom)
         seg = jax.ops.segment_sum
         (ev, el), (r1, r2) = ph.eta, ph.etarho
         beta = d + 2.0
-        from pyworkflow.arrays.model import kernel_functions
-
         w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
         Ij, Jj, DXj, Wj, G1j = (jnp.asarray(a) for a in (I, J, DX, W, G1))
 
@@ -90,13 +89,13 @@ class FluidSystem(System):
 
         def drift(m, p):  # b_P (n d,)
             P = p.reshape(n, d)
-            _, fc, mu = forces(m, DXj, Ij, Jj, eps)
+            _, fc, ff, mu, _ = one(m, P, *geom, eps)
             if chemical:  # F^mu = m Q^T mu (pyworkflow.fixedpos.flow.Flow.chemical_force)
                 fc = m[:, None] * jnp.stack([QTj[a] @ mu for a in range(d)], axis=1)
             if acc is not None:
                 fc = fc + m[:, None] * acc
             v = P / m[:, None]
-            f = fc + friction(m, v)
+            f = fc + ff
             out = jnp.stack([Bj @ f[:, a] for a in range(d)], axis=1)
             for b in range(d):
                 out = out - jnp.stack([Qj[b] @ (P[:, a] * v[:, b]) for a in range(d)], axis=1)
