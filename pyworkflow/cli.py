@@ -88,8 +88,8 @@ def _path(a):
     from pyworkflow.io import lock
     from pyworkflow.path.driver import check_output
 
-    a._resume_cmd = shlex.join(["python", "-m", "pyworkflow", "path", a.scene, "-o", a.output,
-                                "--resume"])
+    a._resume_cmd = shlex.join(["python", "-m", "pyworkflow", "path", a.scene, "-o", a.output]
+                               + (["--method", a.method] if a.method else []) + ["--resume"])
     check_output(a.output, a.resume, sc)
     from pyworkflow.config import resources
     from pyworkflow.io import atomic

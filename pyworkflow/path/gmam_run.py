@@ -38,7 +38,7 @@ from pyworkflow.config.scene import Scene, check_path
 from pyworkflow.errors import Interrupted, UserError
 from pyworkflow.io import pathfile
 from pyworkflow.runtime.interrupt import SignalGuard
-from pyworkflow.runtime.progress import root_bar, say
+from pyworkflow.runtime.progress import root_bar, say, warn
 
 GAP_TOL = 1e-6  # |q_{K-1} - q_B| / |q_B - q_A| at convergence
 CROSSING_REST = 1e-3  # the part of S the path after the crossing image may still add
@@ -81,15 +81,24 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         raise UserError("path.method = \"gmam\" runs on one process for now: run it without mpirun")
     if scene.fluid.eta is None:
         raise UserError("path.method = \"gmam\" needs fluid.eta: the noise is the friction's")
+    try:
+        import jax  # noqa: F401
+    except ImportError:
+        raise UserError("path.method = \"gmam\" needs JAX (the array engine's drift): "
+                        "pip install '.[array]'") from None
     check_output(out, resume, scene)
     rounds = scene.path.gmam_rounds if max_iter is None else int(max_iter)
     sfile = string_file(out)
     st = run_path(_string_scene(scene), sfile, resume=resume and os.path.exists(sfile), quiet=quiet)
+    if not st.converged:
+        warn(f"the string did not converge ({sfile}): the minimum action method starts from it")
+    old = pathfile.read_checked(out) if resume and os.path.exists(out) else None
+    if old is not None and old.method == "gmam" and old.converged:
+        return old
     su = setup(_array_scene(scene))
     try:
         fs = FluidSystem(su.flow)
         fs.reference(st.mass[0])  # the metric's preconditioner at A, whatever round starts
-        old = pathfile.read_checked(out) if resume and os.path.exists(out) else None
         if old is not None and old.method == "gmam" and old.mam is not None and old.time is not None:
             K = len(old.mass)
             path = M.Path(old.mass.copy(), old.momentum.reshape(K, -1).copy(), np.array(old.mam["tau"]))
@@ -134,8 +143,6 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
                     break
         if bar is not None:
             bar.close()
-        if done == 0:
-            raise UserError(f"path.gmam_rounds = {rounds}: nothing to do")
         final = pathfile.read(out)
         say(f"gmam: action S = {final.action:.6g} (energy; the string's path {S_string:.6g}), "
             f"{done} rounds, end gap {final.mam['gap']:.1e}, converged {converged}")

@@ -55,9 +55,6 @@ class FluidSystem(System):
         I, J, DX, W, G1 = eng._geom[:5]
         self._I, self._J = np.asarray(I), np.asarray(J)
         self._dx = np.asarray(DX)
-        self._g1 = np.asarray(G1)
-        self._w = np.asarray(W)
-        self._w0 = None
         eps = float(eng._eps)
         self.B = g.B.tocsc()
         self.Q = [Qa.tocsr() for Qa in g.Q]
@@ -222,15 +219,14 @@ class FluidSystem(System):
             rz = np.where(act, rz_new, rz)
         else:
             worst = float(np.max(np.linalg.norm(Rr, axis=1) / bn))
-            raise Infeasible(f"CG for the noise metric did not reach {rtol} in {maxiter} iterations "
-                               f"(relative residual {worst:.1e})")
+            raise Infeasible(f"CG for the noise metric did not reach {rtol} in {maxiter} "
+                             f"iterations (relative residual {worst:.1e})")
         self.cg_iterations = it
         Y = self.project_p(Y).reshape(K, n, d)  # R^+ B^-1 xi
         return np.stack([self._BTlu.solve(Y[k]).ravel() for k in range(K)])
 
     def quad_grad(self, Q, Y):
+        """d/dm (Y^T a(m) Y) = d/dm (u^T R(m) u), u = B^T Y, by autodiff of the friction's
+        power (the multiplicative noise: R depends on the masses), (K, N)."""
         U = np.stack([self.B.T @ Y[k].reshape(self.n, self.d) for k in range(len(Y))])
         return np.asarray(self._qgrad(Q, U))
-
-    def weights(self, nq, np_):
-        return np.ones(nq), np.ones(np_)
