@@ -268,9 +268,30 @@ def _check(a):
         print(f"shear: fix shear/forcing c {sh.c} nx {sh.nx} eps1 {sh.eps1} eps2 {sh.eps2}; "
               f"the path runs from the sheared vapor III to the sheared droplet IV "
               f"(README, Shear flow)")
+    if sc.wall is not None:
+        _print_wall(sc, plan)
     resources.require(sc)
     print("ok")
     return EXIT_OK
+
+
+def _print_wall(sc, plan):
+    """The wall lines of ``check``: geometry, solid atoms, eps_w and the continuum's angle."""
+    from pyworkflow.physics import walls as WL
+
+    w, a = sc.wall, WL.axis(sc)
+    L, t = sc.box[a], WL.thickness(sc)
+    ns = len(WL.solid_positions(sc))
+    lb = " x ".join(f"{v:g}" for v in WL.lammps_box(sc))
+    print(f"wall: normal {w.normal}, walls at {w.normal} = 0 and {L:g} (not periodic for the fluid); "
+          f"solid: {WL.rows(sc)} rows (thickness {t:g}{', auto: ceil(cutoff/spacing) rows' if w.thickness == 'auto' else ''}), "
+          f"{ns} atoms of type {WL.SOLID_TYPE}, density rho_s {WL.solid_density(sc):g} "
+          f"(mass {WL.solid_masses(sc)[0]:g} each), one slab in the periodic LAMMPS box {lb}")
+    print(f"wall: contact_angle {w.contact_angle:g} -> eps_w = {plan.wall_eps:.6g} "
+          f"(pair_coeff 1 {WL.SOLID_TYPE} wall eps_w; the continuum's Young map for this fluid, "
+          f"kernel, rho_s and pb), which realizes {plan.wall_angle:.4f} degrees in the continuum "
+          f"(the particle wall: a few degrees more, README \"Walls\"); endpoints: uniform vapor "
+          f"between the walls, a sessile droplet on the lower wall")
 
 
 def _dynamics(a):

@@ -47,6 +47,8 @@ def validate(s):
     if s.shear is not None:
         _check_shear(s.shear)
     _check_dynamics(s.dynamics)
+    if s.wall is not None:
+        _check_wall(s)
     # discretization: a whole lattice, a kernel that the lattice resolves
     try:
         check_discretization(s)
@@ -159,6 +161,39 @@ def _check_shear(sh):
     _num(sh.eps2, "shear.eps2", positive=True)
 
 
+def _check_wall(s):
+    """The [wall] table (pyworkflow.physics.walls): a normal axis of the scene, an angle
+    strictly between 0 and 180 degrees, a slab of whole rows reaching the cutoff, a
+    positive solid density; walls need the square lattice and no [shear] table yet."""
+    w, p = s.wall, s.particles
+    axes = ("x", "y", "z")[: s.dimension]
+    _choice(w.normal, "wall.normal", axes)
+    _num(w.contact_angle, "wall.contact_angle")
+    if not 0.0 < w.contact_angle < 180.0:
+        raise SceneError(f"'wall.contact_angle' = {w.contact_angle!r} must lie strictly between 0 "
+                         f"and 180 degrees (90: a neutral wall)")
+    if w.thickness != "auto":
+        _auto_or_num(w.thickness, "wall.thickness", positive=True)
+        k = w.thickness / p.spacing if isinstance(p.spacing, (int, float)) else 0
+        if abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise SceneError(f"'wall.thickness' = {w.thickness!r} must be a whole number of "
+                             f"spacings ({p.spacing!r}): the solid continues the fluid's lattice")
+        if w.thickness < p.rc - 1e-9:
+            raise SceneError(f"'wall.thickness' = {w.thickness!r} must be at least the cutoff "
+                             f"{p.rc:.6g}: a thinner wall lets the fluid see through it (use \"auto\": "
+                             f"{math.ceil(p.rc / p.spacing - 1e-9) * p.spacing:.6g})")
+    _auto_or_num(w.solid_density, "wall.solid_density", positive=True)
+    if p.lattice != "square":
+        raise SceneError(f"'particles.lattice' = {_r(p.lattice)} with a [wall] table: walls are "
+                         f"built on the square lattice only (use \"square\")")
+    if s.shear is not None:
+        raise SceneError("a scene with both [wall] and [shear] is not supported yet (the "
+                         "forcing's layers assume a periodic y axis)")
+    if s.path.engine == "array":
+        raise SceneError("'path.engine' = \"array\" does not handle a [wall] table yet; use "
+                         "\"multi-image\" or \"per-image\"")
+
+
 def _check_dynamics(dy):
     _int(dy.steps, "dynamics.steps", minimum=1)
     _num(dy.dt, "dynamics.dt", positive=True)
@@ -248,8 +283,13 @@ def check_path(s):
             f"'fluid.rho_mean' = {fl.rho_mean!r} lies above the spinodal ({a:.4g}, {b:.4g}): the "
             f"uniform state is a metastable liquid, not a supersaturated vapor, and the path of "
             f"this program goes from vapor to droplet; use rho_v < rho_mean < {a:.4g}")
+    sm = s
+    if s.wall is not None:  # the mirror picture: the nucleus on the wall is half of this one's
+        from pyworkflow.physics.walls import mirrored
+
+        sm = mirrored(s)
     try:
-        win = droplet_window(s)
+        win = droplet_window(sm)
     except (OverflowError, ZeroDivisionError, ValueError):
         win = None
     w = fl.width
@@ -276,6 +316,10 @@ def check_path(s):
     pa = s.path
     if pa.droplet_radius == "auto":
         R, key, val = win["R_mass"], "fluid.rho_mean", fl.rho_mean
+        if s.wall is not None:
+            from pyworkflow.physics.walls import cap_radius
+
+            R = cap_radius(s, R)
     else:
         R, key, val = float(pa.droplet_radius), "path.droplet_radius", pa.droplet_radius
         if R < CRITICAL_FRACTION * win["R_star"]:
@@ -283,13 +327,32 @@ def check_path(s):
                 f"'path.droplet_radius' = {pa.droplet_radius!r} is below the critical radius "
                 f"(about {win['R_star']:.3g} by classical nucleation theory): the initial "
                 f"droplet would dissolve; use at least {win['R_star']:.3g} (or \"auto\")")
-    if 2 * (R + w) >= min(s.box):
+    if s.wall is not None:
+        _check_cap(s, R, w, key, val, box)
+    elif 2 * (R + w) >= min(s.box):
         raise SceneError(
             f"'{key}' = {val!r}: "
             f"the initial droplet (radius {R:.3g} and interface width {w:.3g}) does not fit "
             f"in the {box}: it would touch its periodic images")
     check_feasible(s)
     return s
+
+
+def _check_cap(s, R, w, key, val, box):
+    """The initial sessile cap (radius R, contact angle theta, on the lower wall) and its
+    interface fit between the walls and in the lateral box."""
+    from pyworkflow.physics.walls import axis
+
+    a = axis(s)
+    th = math.radians(s.wall.contact_angle)
+    height = R * (1.0 - math.cos(th)) + w
+    width = 2.0 * (R * (math.sin(th) if th < math.pi / 2 else 1.0) + w)
+    lateral = min(L for i, L in enumerate(s.box) if i != a)
+    if height >= s.box[a] or width >= lateral:
+        raise SceneError(
+            f"'{key}' = {val!r}: the initial sessile droplet (cap radius {R:.3g}, height "
+            f"{height:.3g} and width {width:.3g} with its interface) does not fit in the {box} "
+            f"with walls normal to {s.wall.normal}")
 
 
 def check_feasible(s) -> None:

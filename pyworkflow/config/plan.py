@@ -56,6 +56,8 @@ class Plan:
     sound_speed: float
     auto: frozenset
     why: tuple
+    wall_eps: float | None = None  # eps_w of the pair style's wall model ([wall] scenes only)
+    wall_angle: float | None = None  # the Young angle (degrees) the continuum realizes at it
 
     # -- derived values ---------------------------------------------------------------
 
@@ -113,6 +115,9 @@ class Plan:
         d["endpoints"] = list(self.endpoints)
         for k in ("stepper", "relax_stepper", "force", "engine"):
             d[k] = str(d[k])
+        for k in ("wall_eps", "wall_angle"):  # scenes without [wall]: the plan as before
+            if d[k] is None:
+                del d[k]
         return d
 
     def to_json(self) -> str:
@@ -142,6 +147,8 @@ class Plan:
                "path.relax_dt": "path.dt" if self.relax_dt is None else f"{self.relax_dt:.6g}",
                "path.relax_patience": ("from the step" if self.relax_patience is None
                                        else str(self.relax_patience))}
+        if self.wall_eps is not None:
+            val["wall.eps_w"] = f"{self.wall_eps:.6g}"
         how = dict(self.why)
         return [f"{k} = {v}" + (f" ({how[k]})" if k in how else "") for k, v in val.items()]
 
@@ -196,6 +203,12 @@ def droplet_radius_of(scene) -> tuple:
     from pyworkflow.physics.shapes import mass_balance_radius
 
     fl = scene.fluid
+    if scene.wall is not None:
+        from pyworkflow.physics.walls import cap_radius
+
+        R = mass_balance_radius(fl.rho_mean, fl.rho_v, fl.rho_l, 2 * scene.volume, scene.dimension)
+        return cap_radius(scene, R), ("auto: the cap at the contact angle that holds the liquid "
+                                      "of the mass-balance half droplet")
     R = mass_balance_radius(fl.rho_mean, fl.rho_v, fl.rho_l, scene.volume, scene.dimension)
     return R, "auto: the mass-balance radius of a droplet at rho_l"
 
@@ -241,6 +254,14 @@ def resolve(scene) -> Plan:
     why = (("path.stepper", w_stepper), ("path.relax_stepper", w_relax),
            ("path.momentum_weight", w_lam), ("path.droplet_radius", w_R),
            ("particles.stabilize", w_eps), ("fluid.p_background", w_p0))
+    ends, eps_w, theta_w = ends, None, None
+    if scene.wall is not None:
+        from pyworkflow.physics.walls import wetting
+
+        ends = ("vapor", "sessile-droplet")
+        eps_w, theta_w = wetting(scene)
+        why += (("wall.eps_w", f"the continuum's Young map: {theta_w:.4f} degrees for "
+                               f"wall.contact_angle = {scene.wall.contact_angle:g}"),)
     if pa.dt == AUTO:
         why += (("path.dt", "auto: 0.75 x the explicit stability limit, measured at set-up"),)
     if pa.relax_patience == AUTO:
@@ -254,4 +275,4 @@ def resolve(scene) -> Plan:
         relax_patience=None if pa.relax_patience == AUTO else int(pa.relax_patience),
         box_length=float(max(scene.box)),
         sound_speed=math.sqrt(max(fl.rho_mean * fl.d2f(fl.rho_mean), 1e-12)),
-        auto=auto, why=why)
+        auto=auto, why=why, wall_eps=eps_w, wall_angle=theta_w)

@@ -4,7 +4,8 @@ Contract (DESIGN.md §6): ``name``, ``dimension``, ``box``; ``[fluid]`` with ``m
 ``A``, ``rho_v``, ``rho_l``, ``kappa``, ``rho_mean``, ``eta``, ``kT``; ``[particles]``
 with ``spacing``, ``sigma``, optional ``cutoff``, ``lattice``; ``[path]`` with
 ``images`` and the method's own keys; optional ``[shear]`` with ``c``, ``nx``, ``eps1``,
-``eps2``.  Every key not listed as required has a default.  Unknown keys and impossible
+``eps2``; optional ``[wall]`` with ``normal``, ``contact_angle``, ``thickness``,
+``solid_density``.  Every key not listed as required has a default.  Unknown keys and impossible
 values raise :class:`SceneError` naming the key (``fluid.rho_v``...).
 
 Validation is strict and complete before anything is computed:
@@ -208,6 +209,21 @@ class Shear:
 
 
 @dataclass
+class Wall:
+    """Flat walls (DESIGN.md §6 "Walls", :mod:`pyworkflow.physics.walls`): the planes at 0
+    and at the box length on axis ``normal`` ("x", "y", "z"; that axis is not periodic
+    for the fluid, ``box`` is the fluid's domain), ``contact_angle`` in degrees (0, 180)
+    (90: neutral), mapped to the pair style's eps_w by the continuum's Young relation;
+    ``thickness`` of the solid (length, a whole number of spacings >= the cutoff; "auto":
+    ceil(cutoff / spacing) rows); ``solid_density`` rho_s (mass/length^d; "auto": 2 rho_v)."""
+
+    normal: str
+    contact_angle: float
+    thickness: float | str = "auto"
+    solid_density: float | str = "auto"
+
+
+@dataclass
 class Dynamics:
     steps: int = 2000
     dt: float = 0.005
@@ -230,6 +246,7 @@ class Scene:
     path: PathSettings
     shear: Shear | None = None
     dynamics: Dynamics = field(default_factory=Dynamics)
+    wall: Wall | None = None
     source: str = ""  # the TOML text
 
     @property
@@ -238,7 +255,7 @@ class Scene:
 
 
 _TABLES = {"fluid": Fluid, "particles": Particles, "path": PathSettings, "shear": Shear,
-           "dynamics": Dynamics}
+           "dynamics": Dynamics, "wall": Wall}
 _TOP = {"name", "dimension", "box"}
 
 
@@ -281,6 +298,7 @@ def from_dict(d: dict, source: str = "") -> Scene:
         shear=_build(Shear, d["shear"], "shear") if "shear" in d else None,
         dynamics=_build(Dynamics, d.get("dynamics", {}), "dynamics"),
         source=source,
+        wall=_build(Wall, d["wall"], "wall") if "wall" in d else None,
     )
     return validate(s)
 

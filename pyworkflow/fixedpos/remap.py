@@ -45,12 +45,21 @@ class Geometry:
     q : quadrature points per spacing and axis.
     normalize : make the columns of B sum to 1 and those of Q to 0 exactly (default);
         without it B and Q are the plain quadrature sums (used by the tests).
+    open_axis : None (periodic box), or the normal axis of a scene's walls: the domain
+        is then [0, L_a] on it, not periodic (the cells and the fields end at the walls:
+        the neighbour search runs in a box padded by the cutoff plus a spacing on that
+        axis, so no cell or kernel reaches across; the normalization of B and Q keeps
+        the mass and gives no flux through the walls).
     """
 
     def __init__(self, positions, box, kernel: Kernel, spacing: float, q: int = 2,
-                 normalize: bool = True):
+                 normalize: bool = True, open_axis: int | None = None):
         self.positions = np.asarray(positions, dtype=float)
         self.box = np.asarray(box, dtype=float)
+        self.open_axis = open_axis
+        search = self.box.copy()
+        if open_axis is not None:
+            search[open_axis] += kernel.rc + spacing
         self.kernel = kernel
         self.n, self.dim = self.positions.shape
         counts = [max(1, int(round(L * q / spacing))) for L in self.box]
@@ -60,7 +69,7 @@ class Geometry:
         g = np.meshgrid(*axes, indexing="ij")
         self.points = np.stack([a.ravel() for a in g], axis=1)
         self.dv = float(np.prod(self.h))
-        tree = cKDTree(np.mod(self.positions, self.box), boxsize=self.box)
+        tree = cKDTree(np.mod(self.positions, search), boxsize=search)
         _, owner = tree.query(self.points)
         self.owner = owner
         nq = len(self.points)
@@ -69,7 +78,7 @@ class Geometry:
         if np.any(self.volume <= 0):
             bad = int(np.argmin(self.volume))
             raise ValueError(f"particle {bad} owns no quadrature point: raise the quadrature")
-        self.K, G = kernel.matrices(self.points, self.positions, self.box)
+        self.K, G = kernel.matrices(self.points, self.positions, search)
         B = (self.C @ self.K).tocsc()
         colsum = np.asarray(B.sum(axis=0)).ravel()
         self.B = (B @ sp.diags(1.0 / colsum)).tocsr() if normalize else B.tocsr()
@@ -91,7 +100,13 @@ class Geometry:
 
         pa = scene.particles
         x = lattice_positions(scene.box, pa.spacing, pa.lattice) if positions is None else positions
-        return cls(x, scene.box, Kernel.from_scene(scene), pa.spacing, pa.quadrature)
+        open_axis = None
+        if getattr(scene, "wall", None) is not None:
+            from pyworkflow.physics.walls import axis
+
+            open_axis = axis(scene)
+        return cls(x, scene.box, Kernel.from_scene(scene), pa.spacing, pa.quadrature,
+                   open_axis=open_axis)
 
     # -- fields --------------------------------------------------------------
     def cell_integral(self, values):

@@ -80,6 +80,34 @@ class ImageForces:
         return self.free_energy if self.external is None else self.free_energy + self.external
 
 
+@dataclass
+class Solid:
+    """Frozen wall atoms of an engine (a scene's ``[wall]``, :mod:`pyworkflow.physics.walls`):
+    ``positions`` (Ns, d), ``masses`` (Ns,), their LAMMPS ``type``, the ``coeffs``
+    (``pair_coeff 2 2 solid``, ``pair_coeff 1 2 wall eps_w``) and the LAMMPS ``box`` that
+    holds fluid and solid.  They follow the fluid's N atoms (IDs N+1 ...), keep their
+    masses and zero velocities, and are in no array the engine returns: every result is
+    the fluid's (N rows), the path's state is the fluid's masses and momenta alone."""
+
+    positions: np.ndarray
+    masses: np.ndarray
+    type: int
+    coeffs: tuple
+    box: tuple
+
+    @classmethod
+    def of_scene(cls, scene, eps_w=None):
+        """The wall of ``scene`` (None without a [wall] table); ``eps_w`` default: the
+        continuum map of wall.contact_angle (:func:`pyworkflow.physics.walls.wetting`)."""
+        if getattr(scene, "wall", None) is None:
+            return None
+        from pyworkflow.physics import walls
+
+        eps = walls.wetting(scene)[0] if eps_w is None else float(eps_w)
+        return cls(walls.solid_positions(scene), walls.solid_masses(scene), walls.SOLID_TYPE,
+                   walls.pair_coeffs(eps), walls.lammps_box(scene))
+
+
 def shear_fix_command(shear, fix_id: str = SHEAR_FIX) -> str:
     """The ``fix shear/forcing`` line of a scene's ``[shear]`` table."""
     return (f"fix {fix_id} all shear/forcing c {float(shear.c)!r} nx {int(shear.nx)} "
@@ -131,11 +159,20 @@ class FixedEngine:
     imported).
     """
 
-    def __init__(self, box, positions, pair: PairSettings, masses=None, comm=None, forcing=None):
+    def __init__(self, box, positions, pair: PairSettings, masses=None, comm=None, forcing=None,
+                 solid=None):
         if not pair.split:
             raise ValueError("FixedEngine needs PairSettings(split=True)")
         n, d = np.shape(positions)
         m0 = np.ones(n) if masses is None else masses
+        types, coeffs = None, ()
+        self.solid = solid
+        if solid is not None:  # frozen wall atoms after the fluid's (IDs n+1 ... n+Ns)
+            box = solid.box
+            positions = np.vstack([positions, solid.positions])
+            m0 = np.concatenate([np.broadcast_to(m0, (n,)), solid.masses])
+            types = np.r_[np.ones(n, int), np.full(len(solid.masses), solid.type)]
+            coeffs = solid.coeffs
         if comm is None:
             try:
                 from mpi4py import MPI
@@ -143,7 +180,8 @@ class FixedEngine:
                 comm = MPI.COMM_SELF
             except ImportError:  # pragma: no cover
                 comm = None
-        self.sys = ParticleSystem(box, positions, m0, pair, comm=comm, sort=False)
+        self.sys = ParticleSystem(box, positions, m0, pair, comm=comm, sort=False, types=types,
+                                  coeffs=coeffs)
         self.n, self.dim = n, d
         self.forcing = forcing
         self.commands = []
@@ -276,7 +314,7 @@ class MultiImageEngine(FixedEngine):
     """
 
     def __init__(self, box, positions, pair: PairSettings, masses=None, comm=None, forcing=None,
-                 images: int = 2):
+                 images: int = 2, solid=None):
         import ctypes
         from dataclasses import replace
 
@@ -284,9 +322,14 @@ class MultiImageEngine(FixedEngine):
             raise ValueError(f"MultiImageEngine needs images >= 2, got {images}")
         self.images = int(images)
         pair = replace(pair, extra=(pair.extra + f" images {self.images}").strip())
-        super().__init__(box, positions, pair, masses=masses, comm=comm, forcing=forcing)
+        super().__init__(box, positions, pair, masses=masses, comm=comm, forcing=forcing,
+                         solid=solid)
         lmp, n, K = self.sys.lmp, self.n, self.images
         np_ = lmp.numpy
+        if solid is not None:  # the wall's masses in every image column, at rest, once
+            ns = len(solid.masses)
+            np_.extract_atom("d2_sphk_mimg")[n : n + ns] = solid.masses[:, None]
+            np_.extract_atom("d2_sphk_vimg")[n : n + ns] = 0.0
         self._mimg = np_.extract_atom("d2_sphk_mimg")[:n]
         self._vimg = np_.extract_atom("d2_sphk_vimg")[:n].reshape(n, K, 3)
         self._fcimg = np_.extract_atom("d2_sphk_fcimg")[:n].reshape(n, K, 3)
@@ -377,13 +420,12 @@ class DistributedEngine:
     results equal the serial ones bit for bit."""
 
     def __init__(self, ctx, box, positions, pair: PairSettings, forcing=None, images: int = 1,
-                 masses=None):
+                 masses=None, solid=None):
         from mpi4py import MPI
 
         self.ctx = ctx
         self.local = _fixed_engine(box, positions, pair, comm=MPI.COMM_SELF, forcing=forcing,
-                                   masses=masses,
-                                   images=images)
+                                   masses=masses, images=images, solid=solid)
         self.n, self.dim, self.forcing = self.local.n, self.local.dim, forcing
         self.commands = self.local.commands
 
@@ -420,14 +462,15 @@ class DistributedEngine:
         self.local.close()
 
 
-def _fixed_engine(box, positions, pair, comm=None, forcing=None, images: int = 1, masses=None):
+def _fixed_engine(box, positions, pair, comm=None, forcing=None, images: int = 1, masses=None,
+                  solid=None):
     """A one-rank engine that evaluates up to ``images`` images per LAMMPS run:
     :class:`MultiImageEngine` for 2 or more, else :class:`FixedEngine` (``masses``: the
     set-up masses, default 1)."""
     if images >= 2:
         return MultiImageEngine(box, positions, pair, masses=masses, comm=comm, forcing=forcing,
-                                images=images)
-    return FixedEngine(box, positions, pair, masses=masses, comm=comm, forcing=forcing)
+                                images=images, solid=solid)
+    return FixedEngine(box, positions, pair, masses=masses, comm=comm, forcing=forcing, solid=solid)
 
 
 def make_engine(scene, positions, ctx=None):
@@ -446,7 +489,9 @@ def make_engine(scene, positions, ctx=None):
     m0 = np.full(len(positions), scene.fluid.rho_mean * scene.volume / len(positions))
     multi = scene.path.engine == EngineKind.MULTI_IMAGE
     images = -(-scene.path.images // ctx.size) if multi else 1
+    solid = Solid.of_scene(scene)
     if ctx.parallel:
         return DistributedEngine(ctx, scene.box, positions, pair, forcing=scene.shear,
-                                 images=images, masses=m0)
-    return _fixed_engine(scene.box, positions, pair, forcing=scene.shear, images=images, masses=m0)
+                                 images=images, masses=m0, solid=solid)
+    return _fixed_engine(scene.box, positions, pair, forcing=scene.shear, images=images, masses=m0,
+                         solid=solid)

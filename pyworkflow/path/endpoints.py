@@ -13,6 +13,10 @@ droplet comes from the flow, not from minimizing F_h over masses, which is ill-p
 
 * vapor: uniform density rho_mean, at rest;
 * droplet: a tanh droplet of radius :func:`droplet_radius` at the box centre, at rest;
+* sessile-droplet (a scene with ``[wall]``): the tanh cap of radius :func:`droplet_radius`
+  (the plan's cap radius) whose circle meets the lower wall at the contact angle, centred
+  laterally (:func:`pyworkflow.physics.walls.cap_centre`), at rest; the vapor endpoint of
+  a wall scene starts uniform and its relaxation makes the wall's layers;
 * sheared-vapor (III): uniform density, momentum m u(y) e_x with u the Stokes profile
   of the forcing (:func:`pyworkflow.physics.shear.stokes_profile`, viscosity eta(rho_mean));
 * sheared-droplet (IV): the tanh droplet centred at (X/2, Y/2[, Z/2]) (2Y = the y
@@ -49,9 +53,15 @@ def droplet_field(scene, radius=None, centre=None):
     c = np.asarray(scene.box) / 2 if centre is None else np.asarray(centre)
     box = np.asarray(scene.box)
 
+    wrap = np.ones(len(box))
+    if getattr(scene, "wall", None) is not None:  # no periodic image across the walls
+        from pyworkflow.physics.walls import axis
+
+        wrap[axis(scene)] = 0.0
+
     def rho(x):
         dx = x - c
-        dx -= box * np.round(dx / box)
+        dx -= wrap * box * np.round(dx / box)
         r = np.sqrt(np.sum(dx * dx, axis=1))
         return 0.5 * (fl.rho_l + fl.rho_v) - 0.5 * (fl.rho_l - fl.rho_v) * np.tanh((r - R) / fl.width)
 
@@ -77,6 +87,11 @@ def initial_masses(scene, geometry, kind):
         m = fl.rho_mean * geometry.volume
     elif base == "droplet":
         m = geometry.sample(droplet_field(scene, centre=droplet_centre(scene)))
+    elif base == "sessile-droplet":
+        from pyworkflow.physics.walls import cap_centre
+
+        R = droplet_radius(scene)
+        m = geometry.sample(droplet_field(scene, radius=R, centre=cap_centre(scene, R)))
     else:
         raise ValueError(f"unknown endpoint kind {kind!r} (known: {', '.join(KINDS)})")
     return m * (fl.rho_mean * geometry.volume.sum() / m.sum())
@@ -124,6 +139,8 @@ def _sheared(kind):
 KINDS = {
     "vapor": Endpoint("vapor", "uniform vapor", _at_rest("vapor")),
     "droplet": Endpoint("droplet", "droplet", _at_rest("droplet")),
+    "sessile-droplet": Endpoint("sessile-droplet", "sessile droplet on the lower wall",
+                                _at_rest("sessile-droplet")),
     "sheared-vapor": Endpoint("sheared-vapor", "sheared vapor (III)", _sheared("sheared-vapor")),
     "sheared-droplet": Endpoint("sheared-droplet", "sheared droplet (IV)", _sheared("sheared-droplet")),
 }
@@ -139,6 +156,8 @@ def for_scene(scene) -> tuple[Endpoint, Endpoint]:
     when the scene has a ``[shear]`` table."""
     if scene.shear is not None:
         return KINDS["sheared-vapor"], KINDS["sheared-droplet"]
+    if getattr(scene, "wall", None) is not None:
+        return KINDS["vapor"], KINDS["sessile-droplet"]
     return KINDS["vapor"], KINDS["droplet"]
 
 
