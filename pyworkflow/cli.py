@@ -287,9 +287,12 @@ def _print_wall(sc, plan):
           f"solid: {WL.rows(sc)} rows (thickness {t:g}{', auto: ceil(cutoff/spacing) rows' if w.thickness == 'auto' else ''}), "
           f"{ns} atoms of type {WL.SOLID_TYPE}, density rho_s {WL.solid_density(sc):g} "
           f"(mass {WL.solid_masses(sc)[0]:g} each), one slab in the periodic LAMMPS box {lb}")
-    print(f"wall: contact_angle {w.contact_angle:g} -> eps_w = {plan.wall_eps:.6g} "
-          f"(pair_coeff 1 {WL.SOLID_TYPE} wall eps_w; the continuum's Young map for this fluid, "
-          f"kernel, rho_s and pb), which realizes {plan.wall_angle:.4f} degrees in the continuum "
+    src = (f"eps_w = {plan.wall_eps:.6g} (set in the scene; pair_coeff 1 {WL.SOLID_TYPE} wall eps_w)"
+           if w.eps_w is not None else
+           f"contact_angle {w.contact_angle:g} -> eps_w = {plan.wall_eps:.6g} "
+           f"(pair_coeff 1 {WL.SOLID_TYPE} wall eps_w; the continuum's Young map for this fluid, "
+           f"kernel, rho_s and pb)")
+    print(f"wall: {src}, which realizes {plan.wall_angle:.4f} degrees in the continuum "
           f"(the particle wall: a few degrees more, README \"Walls\"); endpoints: uniform vapor "
           f"between the walls, a sessile droplet on the lower wall")
 

@@ -71,6 +71,23 @@ def test_wall_table_needs_its_keys_and_refuses_what_is_not_built():
         S.from_dict(d)
 
 
+def test_wall_takes_eps_w_or_contact_angle_not_both():
+    with pytest.raises(SceneError, match="exactly one"):
+        S.from_dict(_scene_dict(eps_w=0.1))
+    with pytest.raises(SceneError, match="exactly one"):
+        S.from_dict(_scene_dict(contact_angle=None))
+    with pytest.raises(SceneError, match="'wall.eps_w'") as e:
+        S.from_dict(_scene_dict(contact_angle=None, eps_w="0.1"))
+    assert "\n" not in str(e.value)
+    from pyworkflow.config.plan import resolve
+
+    sc = S.from_dict(_scene_dict(contact_angle=None, eps_w=0.6757))
+    plan = resolve(sc)
+    assert plan.wall_eps == 0.6757
+    # the doc's map (rho_s = 2, pb = 0): eps_w = 0.676 -> 120 degrees
+    assert plan.wall_angle == pytest.approx(120.0, abs=0.1)
+
+
 def test_wall_scene_loads_with_its_defaults():
     from pyworkflow.physics import walls
 

@@ -168,8 +168,14 @@ def _check_wall(s):
     w, p = s.wall, s.particles
     axes = ("x", "y", "z")[: s.dimension]
     _choice(w.normal, "wall.normal", axes)
-    _num(w.contact_angle, "wall.contact_angle")
-    if not 0.0 < w.contact_angle < 180.0:
+    if (w.contact_angle is None) == (w.eps_w is None):
+        raise SceneError("'wall.contact_angle' or 'wall.eps_w': give exactly one of the two "
+                         "(the angle is mapped to eps_w by the continuum's Young relation)")
+    if w.eps_w is not None:
+        _num(w.eps_w, "wall.eps_w")
+    else:
+        _num(w.contact_angle, "wall.contact_angle")
+    if w.contact_angle is not None and not 0.0 < w.contact_angle < 180.0:
         raise SceneError(f"'wall.contact_angle' = {w.contact_angle!r} must lie strictly between 0 "
                          f"and 180 degrees (90: a neutral wall)")
     if w.thickness != "auto":
@@ -344,7 +350,9 @@ def _check_cap(s, R, w, key, val, box):
     from pyworkflow.physics.walls import axis
 
     a = axis(s)
-    th = math.radians(s.wall.contact_angle)
+    from pyworkflow.physics.walls import _angle
+
+    th = math.radians(_angle(s))
     height = R * (1.0 - math.cos(th)) + w
     width = 2.0 * (R * (math.sin(th) if th < math.pi / 2 else 1.0) + w)
     lateral = min(L for i, L in enumerate(s.box) if i != a)

@@ -260,8 +260,10 @@ def resolve(scene) -> Plan:
 
         ends = ("vapor", "sessile-droplet")
         eps_w, theta_w = wetting(scene)
-        why += (("wall.eps_w", f"the continuum's Young map: {theta_w:.4f} degrees for "
-                               f"wall.contact_angle = {scene.wall.contact_angle:g}"),)
+        why += (("wall.eps_w", f"set in the scene; the continuum's Young angle there: {theta_w:.4f} degrees"
+                 if scene.wall.eps_w is not None else
+                 f"the continuum's Young map: {theta_w:.4f} degrees for "
+                 f"wall.contact_angle = {scene.wall.contact_angle:g}"),)
     if pa.dt == AUTO:
         why += (("path.dt", "auto: 0.75 x the explicit stability limit, measured at set-up"),)
     if pa.relax_patience == AUTO:

@@ -215,10 +215,14 @@ class Wall:
     for the fluid, ``box`` is the fluid's domain), ``contact_angle`` in degrees (0, 180)
     (90: neutral), mapped to the pair style's eps_w by the continuum's Young relation;
     ``thickness`` of the solid (length, a whole number of spacings >= the cutoff; "auto":
-    ceil(cutoff / spacing) rows); ``solid_density`` rho_s (mass/length^d; "auto": 2 rho_v)."""
+    ceil(cutoff / spacing) rows); ``solid_density`` rho_s (mass/length^d; "auto": 2 rho_v);
+    ``eps_w`` (energy length^d / mass^2) sets the style's parameter directly instead of
+    ``contact_angle`` (exactly one of the two; ``check`` prints the continuum's angle)."""
 
     normal: str
-    contact_angle: float
+    contact_angle: float | None = None
+    eps_w: float | None = None  # the pair style's wetting knob set directly (instead of
+    # contact_angle: exactly one of the two)
     thickness: float | str = "auto"
     solid_density: float | str = "auto"
 

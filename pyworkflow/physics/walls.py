@@ -107,6 +107,14 @@ def wetting(scene) -> tuple:
     from pyworkflow.config.plan import p_background_of
 
     fl, pa = scene.fluid, scene.particles
+    if scene.wall.eps_w is not None:  # set in the scene: the continuum's angle at it
+        key = ("eps", fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa,
+               scene.dimension, pa.sigma, pa.rc, pa.kernel, solid_density(scene),
+               p_background_of(fl)[0], float(scene.wall.eps_w))
+        if key not in _CACHE:
+            _CACHE[key] = (float(scene.wall.eps_w),
+                           float(planar_wall(scene).contact_angle(scene.wall.eps_w)))
+        return _CACHE[key]
     key = (fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa, scene.dimension,
            pa.sigma, pa.rc, pa.kernel, solid_density(scene), p_background_of(fl)[0],
            float(scene.wall.contact_angle))
@@ -131,18 +139,26 @@ def cap_radius(scene, R_mirror: float) -> float:
     """Radius of a cap of contact angle theta on the lower wall that holds the liquid of a
     half droplet of radius ``R_mirror`` (the mirror picture's droplet): 2D cap area
     R^2 (theta - sin theta cos theta), 3D volume pi R^3 (2 + cos)(1 - cos)^2 / 3."""
-    th = math.radians(scene.wall.contact_angle)
+    th = math.radians(_angle(scene))
     c = math.cos(th)
     if scene.dimension == 2:
         return R_mirror * math.sqrt(0.5 * math.pi / (th - math.sin(th) * c))
     return R_mirror * (2.0 / ((2.0 + c) * (1.0 - c) ** 2)) ** (1.0 / 3.0)
 
 
+def _angle(scene) -> float:
+    """The contact angle of the initial cap (degrees): ``wall.contact_angle``, or with
+    ``wall.eps_w`` set, the continuum's Young angle at it (clipped to [10, 170])."""
+    if scene.wall.contact_angle is not None:
+        return float(scene.wall.contact_angle)
+    return min(170.0, max(10.0, wetting(scene)[1]))
+
+
 def cap_centre(scene, R: float) -> np.ndarray:
     """Centre (d,) of the cap's circle: the lateral box centre, -R cos(theta) on the
     normal axis (the circle meets the lower wall at the contact angle)."""
     c = np.asarray(scene.box, dtype=float) / 2
-    c[axis(scene)] = -R * math.cos(math.radians(scene.wall.contact_angle))
+    c[axis(scene)] = -R * math.cos(math.radians(_angle(scene)))
     return c
 
 
@@ -154,3 +170,45 @@ def mirrored(scene):
     b = list(scene.box)
     b[axis(scene)] *= 2
     return replace(scene, box=tuple(b), wall=None)
+
+
+def supersaturated_wall(scene):
+    """The scene's continuum wall with the bulk phases of the nucleation instead of
+    coexistence: the vapor at rho_mean (chemical potential mu = f'(rho_mean), pressure
+    p = rho_mean mu - f) and the liquid at the same mu (the root of f' = mu above the
+    upper spinodal).  Its :meth:`cos_theta` is (gamma_sv - gamma_sl)/gamma_lv with the
+    wall tensions as excess grand potentials at that mu over each phase's own bulk
+    (gamma_lv at coexistence): the
+    wall a nucleus in this vapor sees, which differs from the coexistence map by the
+    pressure on the volume the solid takes from the fluid (README "Walls", mirror test).
+    A study tool (analysis/study_wall_mirror.py), not used by the path."""
+    from scipy.optimize import brentq
+
+    from pyworkflow.continuum.wall import PlanarWall, Profile
+
+    base = planar_wall(scene)
+    fl = scene.fluid
+    model = fl.free_energy
+    rv = float(fl.rho_mean)
+    mu = float(model.df(rv))
+    p = rv * mu - float(model.f(rv))
+    s_lo, s_hi = (float(r) for r in model.spinodal())
+    rl = float(brentq(lambda r: float(model.df(r)) - mu, s_hi, 3.0 * float(fl.rho_l)))
+
+    class AtMu(PlanarWall):
+        def wall(self, eps_w, phase):
+            rb = {"vapor": rv, "liquid": rl}[phase]
+            # the excess over the phase's own bulk grand potential -p_b (the two bulk
+            # phases at this mu have different pressures)
+            self.coex = {"mu": mu, "p": rb * mu - float(model.f(rb)) + base.pb}
+            x, xm, h, chi, dchi = self._grid(wall=True)
+            rho = np.full(len(x), rb)
+            free = np.ones(len(x), bool)
+            free[-1] = False
+            rho, E, it, gmax = self._minimize(rho, free, h, chi, dchi, float(eps_w))
+            return Profile(x, rho, E, it, gmax)
+
+    w = AtMu(base.model, base.kappa, base.kernel, base.rho_s, pb=base.pb)
+    w._glv = base.gamma_lv()
+    w.coex = {"mu": mu, "p": p + base.pb}
+    return w
