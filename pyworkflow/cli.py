@@ -240,6 +240,10 @@ def _check(a):
     from pyworkflow.config.plan import resolve
 
     plan = resolve(sc)
+    if sc.wall is not None:
+        from pyworkflow.path.setup import wall_plan
+
+        plan = wall_plan(plan, sc)
     print(f"droplet (classical nucleation in this box): critical radius {win['R_star']:.3g}, "
           f"stable radius {win['R_B']:.3g}, initial radius {plan.droplet_radius:.3g}")
     print("plan (every automatic choice; the path file stores it as attribute 'plan'):")

@@ -80,9 +80,10 @@ def test_wall_takes_eps_w_or_contact_angle_not_both():
         S.from_dict(_scene_dict(contact_angle=None, eps_w="0.1"))
     assert "\n" not in str(e.value)
     from pyworkflow.config.plan import resolve
+    from pyworkflow.path.setup import wall_plan
 
     sc = S.from_dict(_scene_dict(contact_angle=None, eps_w=0.6757))
-    plan = resolve(sc)
+    plan = wall_plan(resolve(sc), sc)
     assert plan.wall_eps == 0.6757
     # the doc's map (rho_s = 2, pb = 0): eps_w = 0.676 -> 120 degrees
     assert plan.wall_angle == pytest.approx(120.0, abs=0.1)

@@ -87,6 +87,13 @@ class Plan:
         why = tuple((k, v) for k, v in self.why if k != "path.dt") + (("path.dt", how),)
         return replace(self, dt=float(dt), why=why)
 
+    def with_wall(self, eps_w: float, angle: float, how: str) -> "Plan":
+        """The plan with the wall's eps_w of ``pair_coeff 1 2 wall`` and the continuum's
+        Young angle at it (degrees), decided as ``how``; the callers below config compute
+        them (:func:`pyworkflow.continuum.wall.wetting`: the set-up, ``check``)."""
+        why = tuple((k, v) for k, v in self.why if k != "wall.eps_w") + (("wall.eps_w", how),)
+        return replace(self, wall_eps=float(eps_w), wall_angle=float(angle), why=why)
+
     def with_stabilize(self, eps: float) -> "Plan":
         """The plan with the penalty the endpoint minimization raised to."""
         return replace(self, stabilize=float(eps))
@@ -254,16 +261,8 @@ def resolve(scene) -> Plan:
     why = (("path.stepper", w_stepper), ("path.relax_stepper", w_relax),
            ("path.momentum_weight", w_lam), ("path.droplet_radius", w_R),
            ("particles.stabilize", w_eps), ("fluid.p_background", w_p0))
-    ends, eps_w, theta_w = ends, None, None
     if scene.wall is not None:
-        from pyworkflow.physics.walls import wetting
-
         ends = ("vapor", "sessile-droplet")
-        eps_w, theta_w = wetting(scene)
-        why += (("wall.eps_w", f"set in the scene; the continuum's Young angle there: {theta_w:.4f} degrees"
-                 if scene.wall.eps_w is not None else
-                 f"the continuum's Young map: {theta_w:.4f} degrees for "
-                 f"wall.contact_angle = {scene.wall.contact_angle:g}"),)
     if pa.dt == AUTO:
         why += (("path.dt", "auto: 0.75 x the explicit stability limit, measured at set-up"),)
     if pa.relax_patience == AUTO:
@@ -277,4 +276,4 @@ def resolve(scene) -> Plan:
         relax_patience=None if pa.relax_patience == AUTO else int(pa.relax_patience),
         box_length=float(max(scene.box)),
         sound_speed=math.sqrt(max(fl.rho_mean * fl.d2f(fl.rho_mean), 1e-12)),
-        auto=auto, why=why, wall_eps=eps_w, wall_angle=theta_w)
+        auto=auto, why=why)

@@ -324,3 +324,87 @@ class PlanarWall:
         else:
             raise ValueError(f"contact_angle = {theta_deg!r}: no eps_w in [{a:.3g}, {b:.3g}] gives it")
         return float(brentq(fun, a, b, xtol=xtol, rtol=1e-13))
+
+
+# -- a scene's wall ([wall] table, pyworkflow.physics.walls) -------------------------------
+_CACHE: dict = {}
+
+
+def planar_wall(scene):
+    """The continuum wall of this scene (:class:`pyworkflow.continuum.wall.PlanarWall`)."""
+    from pyworkflow.config.plan import p_background_of
+    from pyworkflow.physics import walls
+
+    fl = scene.fluid
+    return PlanarWall(fl.free_energy, fl.kappa, Kernel.from_scene(scene), walls.solid_density(scene),
+                      pb=p_background_of(fl)[0])
+
+
+def wetting(scene) -> tuple:
+    """(eps_w, theta) of the scene's wall: eps_w = PlanarWall.eps_for_angle(contact_angle)
+    and theta (degrees) the Young angle the continuum realizes at that eps_w (the map's
+    round-trip; the particles realize a few degrees more, README "Walls").  Cached per
+    fluid, kernel, rho_s, pb and angle (about 2 s per new entry)."""
+    from pyworkflow.config.plan import p_background_of
+    from pyworkflow.physics import walls
+
+    fl, pa = scene.fluid, scene.particles
+    if scene.wall.eps_w is not None:  # set in the scene: the continuum's angle at it
+        key = ("eps", fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa,
+               scene.dimension, pa.sigma, pa.rc, pa.kernel, walls.solid_density(scene),
+               p_background_of(fl)[0], float(scene.wall.eps_w))
+        if key not in _CACHE:
+            _CACHE[key] = (float(scene.wall.eps_w),
+                           float(planar_wall(scene).contact_angle(scene.wall.eps_w)))
+        return _CACHE[key]
+    key = (fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa, scene.dimension,
+           pa.sigma, pa.rc, pa.kernel, walls.solid_density(scene), p_background_of(fl)[0],
+           float(scene.wall.contact_angle))
+    if key not in _CACHE:
+        pw = planar_wall(scene)
+        try:
+            eps = pw.eps_for_angle(scene.wall.contact_angle)
+        except (ValueError, RuntimeError) as e:
+            from pyworkflow.errors import SceneError
+
+            raise SceneError(f"'wall.contact_angle' = {scene.wall.contact_angle!r}: {e}") from None
+        _CACHE[key] = (float(eps), float(pw.contact_angle(eps)))
+    return _CACHE[key]
+
+
+def supersaturated_wall(scene):
+    """The scene's continuum wall with the bulk phases of the nucleation instead of
+    coexistence: the vapor at rho_mean (chemical potential mu = f'(rho_mean), pressure
+    p = rho_mean mu - f) and the liquid at the same mu (the root of f' = mu above the
+    upper spinodal).  Its :meth:`cos_theta` is (gamma_sv - gamma_sl)/gamma_lv with the
+    wall tensions as excess grand potentials at that mu over each phase's own bulk
+    (gamma_lv at coexistence): the
+    wall a nucleus in this vapor sees, which differs from the coexistence map by the
+    pressure on the volume the solid takes from the fluid (README "Walls", mirror test).
+    A study tool (analysis/study_wall_mirror.py), not used by the path."""
+    base = planar_wall(scene)
+    fl = scene.fluid
+    model = fl.free_energy
+    rv = float(fl.rho_mean)
+    mu = float(model.df(rv))
+    p = rv * mu - float(model.f(rv))
+    s_hi = float(model.spinodal()[1])
+    rl = float(brentq(lambda r: float(model.df(r)) - mu, s_hi, 3.0 * float(fl.rho_l)))
+
+    class AtMu(PlanarWall):
+        def wall(self, eps_w, phase):
+            rb = {"vapor": rv, "liquid": rl}[phase]
+            # the excess over the phase's own bulk grand potential -p_b (the two bulk
+            # phases at this mu have different pressures)
+            self.coex = {"mu": mu, "p": rb * mu - float(model.f(rb)) + base.pb}
+            x, xm, h, chi, dchi = self._grid(wall=True)
+            rho = np.full(len(x), rb)
+            free = np.ones(len(x), bool)
+            free[-1] = False
+            rho, E, it, gmax = self._minimize(rho, free, h, chi, dchi, float(eps_w))
+            return Profile(x, rho, E, it, gmax)
+
+    w = AtMu(base.model, base.kappa, base.kernel, base.rho_s, pb=base.pb)
+    w._glv = base.gamma_lv()
+    w.coex = {"mu": mu, "p": p + base.pb}
+    return w

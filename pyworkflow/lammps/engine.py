@@ -98,12 +98,13 @@ class Solid:
     @classmethod
     def of_scene(cls, scene, eps_w=None):
         """The wall of ``scene`` (None without a [wall] table); ``eps_w`` default: the
-        continuum map of wall.contact_angle (:func:`pyworkflow.physics.walls.wetting`)."""
+        continuum map of wall.contact_angle (:func:`pyworkflow.continuum.wall.wetting`)."""
         if getattr(scene, "wall", None) is None:
             return None
+        from pyworkflow.continuum.wall import wetting
         from pyworkflow.physics import walls
 
-        eps = walls.wetting(scene)[0] if eps_w is None else float(eps_w)
+        eps = wetting(scene)[0] if eps_w is None else float(eps_w)
         return cls(walls.solid_positions(scene), walls.solid_masses(scene), walls.SOLID_TYPE,
                    walls.pair_coeffs(eps), walls.lammps_box(scene))
 

@@ -22,7 +22,7 @@ from pyworkflow.path.pathstring import PathString, StringStep, linear_string
 from pyworkflow.path.relaxation import (  # noqa: F401 (the driver's API for scripts and tests)
     STEP_RETRIES, check_endpoints, make_relax_stepper, relax_endpoints, relax_endpoints_at,
     scaled, scaled_scene)
-from pyworkflow.path.setup import Setup, measure_dt, resolve_dt, same_problem, setup  # noqa: F401
+from pyworkflow.path.setup import Setup, measure_dt, resolve_dt, same_problem, setup, wall_plan  # noqa: F401
 from pyworkflow.path.stepper import make_stepper
 from pyworkflow.runtime import native, parallel
 from pyworkflow.runtime.interrupt import SignalGuard
@@ -250,7 +250,7 @@ def _start(su: Setup, sc: Scene, out, resume, quiet, guard, ctx):
     """A fresh run (step estimate, endpoint relaxation, the initial string) or the state
     of a checkpoint (``--resume``); a converged checkpoint is returned as it is."""
     pa = sc.path
-    plan = resolve(sc)
+    plan = wall_plan(resolve(sc), sc)
     t0 = time.perf_counter()
     if resume and not os.path.exists(out):
         warn(f"--resume: no checkpoint {out} yet; starting from the beginning")

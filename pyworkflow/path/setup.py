@@ -51,13 +51,28 @@ def setup(scene: Scene) -> Setup:
     return Setup(scene, g, eng, Flow(g, eng, plan.momentum_weight, plan.force), x, plan)
 
 
+def wall_plan(plan: Plan, scene: Scene) -> Plan:
+    """``plan`` with the wall's eps_w and the continuum's angle at it
+    (:func:`pyworkflow.continuum.wall.wetting`); ``plan`` itself without [wall]."""
+    if scene.wall is None:
+        return plan
+    from pyworkflow.continuum.wall import wetting
+
+    eps, theta = wetting(scene)
+    how = (f"set in the scene; the continuum's Young angle there: {theta:.4f} degrees"
+           if scene.wall.eps_w is not None else
+           f"the continuum's Young map: {theta:.4f} degrees for wall.contact_angle = "
+           f"{scene.wall.contact_angle:g}")
+    return plan.with_wall(eps, theta, how)
+
+
 def planned(su: Setup, scene: Scene | None = None, quiet: bool = True) -> tuple:
     """(plan, resolved scene) of ``scene`` (default: the set-up's) on this set-up: the
     plan of :func:`pyworkflow.config.plan.resolve` with path.dt measured when "auto"
     (:func:`measure_dt`; said unless ``quiet``), and the scene with the plan written in
     (:meth:`Plan.apply`)."""
     sc = su.scene if scene is None else scene
-    plan = resolve(sc)
+    plan = wall_plan(resolve(sc), sc)
     if plan.dt is None:
         plan = measure_dt(su, plan, sc, quiet)
     return plan, plan.apply(sc)

@@ -18,8 +18,8 @@ same ghost exchange, the multi-image mode unchanged).
 Solid masses: rho_s dx^d per atom (``solid_density``, default 2 rho_v: the particle wall
 nearest to neutral among the rho_s at which the continuum's eps_w = 0 is neutral).  eps_w comes from the
 continuum's Young map of this fluid, kernel, rho_s and background pressure
-(:class:`pyworkflow.continuum.wall.PlanarWall`, :func:`wetting`); with pb = 0 and
-rho_s <= 2 rho_v the neutral wall (90 degrees) is eps_w = 0.
+(:func:`pyworkflow.continuum.wall.wetting`); with pb = 0 and rho_s <= 2 rho_v the
+neutral wall (90 degrees) is eps_w = 0.
 
 Units: lj (lengths, densities mass/length^d, eps_w energy/mass^2 x length^d).
 """
@@ -88,48 +88,6 @@ def solid_masses(scene) -> np.ndarray:
     return np.full(n, solid_density(scene) * scene.particles.spacing ** scene.dimension)
 
 
-def planar_wall(scene):
-    """The continuum wall of this scene (:class:`pyworkflow.continuum.wall.PlanarWall`)."""
-    from pyworkflow.config.plan import p_background_of
-    from pyworkflow.continuum.wall import PlanarWall
-    from pyworkflow.physics.kernel import Kernel
-
-    fl = scene.fluid
-    return PlanarWall(fl.free_energy, fl.kappa, Kernel.from_scene(scene), solid_density(scene),
-                      pb=p_background_of(fl)[0])
-
-
-def wetting(scene) -> tuple:
-    """(eps_w, theta) of the scene's wall: eps_w = PlanarWall.eps_for_angle(contact_angle)
-    and theta (degrees) the Young angle the continuum realizes at that eps_w (the map's
-    round-trip; the particles realize a few degrees more, README "Walls").  Cached per
-    fluid, kernel, rho_s, pb and angle (about 2 s per new entry)."""
-    from pyworkflow.config.plan import p_background_of
-
-    fl, pa = scene.fluid, scene.particles
-    if scene.wall.eps_w is not None:  # set in the scene: the continuum's angle at it
-        key = ("eps", fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa,
-               scene.dimension, pa.sigma, pa.rc, pa.kernel, solid_density(scene),
-               p_background_of(fl)[0], float(scene.wall.eps_w))
-        if key not in _CACHE:
-            _CACHE[key] = (float(scene.wall.eps_w),
-                           float(planar_wall(scene).contact_angle(scene.wall.eps_w)))
-        return _CACHE[key]
-    key = (fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa, scene.dimension,
-           pa.sigma, pa.rc, pa.kernel, solid_density(scene), p_background_of(fl)[0],
-           float(scene.wall.contact_angle))
-    if key not in _CACHE:
-        pw = planar_wall(scene)
-        try:
-            eps = pw.eps_for_angle(scene.wall.contact_angle)
-        except (ValueError, RuntimeError) as e:
-            from pyworkflow.errors import SceneError
-
-            raise SceneError(f"'wall.contact_angle' = {scene.wall.contact_angle!r}: {e}") from None
-        _CACHE[key] = (float(eps), float(pw.contact_angle(eps)))
-    return _CACHE[key]
-
-
 def pair_coeffs(eps_w: float) -> tuple:
     """The pair_coeff lines of the wall model after ``pair_coeff * *``."""
     return (f"pair_coeff {SOLID_TYPE} {SOLID_TYPE} solid", f"pair_coeff 1 {SOLID_TYPE} wall {float(eps_w)!r}")
@@ -147,11 +105,11 @@ def cap_radius(scene, R_mirror: float) -> float:
 
 
 def _angle(scene) -> float:
-    """The contact angle of the initial cap (degrees): ``wall.contact_angle``, or with
-    ``wall.eps_w`` set, the continuum's Young angle at it (clipped to [10, 170])."""
+    """The contact angle of the initial cap (degrees): ``wall.contact_angle``, or 90 with
+    ``wall.eps_w`` set (the relaxation finds the droplet's shape)."""
     if scene.wall.contact_angle is not None:
         return float(scene.wall.contact_angle)
-    return min(170.0, max(10.0, wetting(scene)[1]))
+    return 90.0
 
 
 def cap_centre(scene, R: float) -> np.ndarray:
@@ -170,45 +128,3 @@ def mirrored(scene):
     b = list(scene.box)
     b[axis(scene)] *= 2
     return replace(scene, box=tuple(b), wall=None)
-
-
-def supersaturated_wall(scene):
-    """The scene's continuum wall with the bulk phases of the nucleation instead of
-    coexistence: the vapor at rho_mean (chemical potential mu = f'(rho_mean), pressure
-    p = rho_mean mu - f) and the liquid at the same mu (the root of f' = mu above the
-    upper spinodal).  Its :meth:`cos_theta` is (gamma_sv - gamma_sl)/gamma_lv with the
-    wall tensions as excess grand potentials at that mu over each phase's own bulk
-    (gamma_lv at coexistence): the
-    wall a nucleus in this vapor sees, which differs from the coexistence map by the
-    pressure on the volume the solid takes from the fluid (README "Walls", mirror test).
-    A study tool (analysis/study_wall_mirror.py), not used by the path."""
-    from scipy.optimize import brentq
-
-    from pyworkflow.continuum.wall import PlanarWall, Profile
-
-    base = planar_wall(scene)
-    fl = scene.fluid
-    model = fl.free_energy
-    rv = float(fl.rho_mean)
-    mu = float(model.df(rv))
-    p = rv * mu - float(model.f(rv))
-    s_lo, s_hi = (float(r) for r in model.spinodal())
-    rl = float(brentq(lambda r: float(model.df(r)) - mu, s_hi, 3.0 * float(fl.rho_l)))
-
-    class AtMu(PlanarWall):
-        def wall(self, eps_w, phase):
-            rb = {"vapor": rv, "liquid": rl}[phase]
-            # the excess over the phase's own bulk grand potential -p_b (the two bulk
-            # phases at this mu have different pressures)
-            self.coex = {"mu": mu, "p": rb * mu - float(model.f(rb)) + base.pb}
-            x, xm, h, chi, dchi = self._grid(wall=True)
-            rho = np.full(len(x), rb)
-            free = np.ones(len(x), bool)
-            free[-1] = False
-            rho, E, it, gmax = self._minimize(rho, free, h, chi, dchi, float(eps_w))
-            return Profile(x, rho, E, it, gmax)
-
-    w = AtMu(base.model, base.kappa, base.kernel, base.rho_s, pb=base.pb)
-    w._glv = base.gamma_lv()
-    w.coex = {"mu": mu, "p": p + base.pb}
-    return w
