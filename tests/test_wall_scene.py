@@ -242,3 +242,13 @@ def test_wall_path_converges_with_fluid_only_state(wall_path):
         assert np.ptp(row) < 1e-9 * row.mean()
     assert np.ptp(m[0][bulk]) < 0.05 * m[0][bulk].mean()  # A nearly uniform between the walls
     assert 0.0 < barrier < 2.0202  # below the homogeneous barrier of the mirrored box
+
+
+def test_report_draws_the_wall_path(wall_path, tmp_path):
+    """``report`` of the wall path writes its three figures (walls drawn on the panels)."""
+    from pyworkflow.report.figures import report
+
+    r, out = wall_path
+    assert r.returncode == 0
+    files = report(out, tmp_path)
+    assert len(files) == 3 and all(Path(f).stat().st_size > 10_000 for f in files)

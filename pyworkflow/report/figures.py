@@ -123,7 +123,12 @@ def build_plane(sc: S.Scene, positions) -> Plane:
     gx, gy = np.meshgrid(*axes, indexing="ij")
     z = 0.5 * box[2]
     pts = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, z)], axis=1)
-    K, _ = kern.matrices(pts, np.asarray(positions, dtype=float), box)
+    search = box.copy()
+    if sc.wall is not None:  # no kernel across the walls (as the remap geometry)
+        from pyworkflow.physics.walls import axis
+
+        search[axis(sc)] += pa.rc + pa.spacing
+    K, _ = kern.matrices(pts, np.asarray(positions, dtype=float), search)
     return Plane(tuple(counts), (0.0, box[0], 0.0, box[1]), f"mid-plane z = {z:.4g}", K.tocsr())
 
 
@@ -180,6 +185,22 @@ def _savefig(fig, path):
 
 # -- figure 1: snapshots --------------------------------------------------------------
 
+def _draw_walls(ax, sc, extent):
+    """The walls of a [wall] scene as thick grey lines on the panel's edges (normal x or
+    y; a z wall does not cross the mid-plane of a 3D picture)."""
+    from pyworkflow.physics.walls import axis
+
+    a = axis(sc)
+    x0, x1, y0, y1 = extent
+    kw = dict(color="0.35", linewidth=4.0, solid_capstyle="butt", zorder=5, clip_on=False)
+    if a == 0:
+        for x in (x0, x1):
+            ax.plot([x, x], [y0, y1], **kw)
+    elif a == 1:
+        for y in (y0, y1):
+            ax.plot([x0, x1], [y, y], **kw)
+
+
 def _label_snapshot(ax, st, sc, i, s, label, extent, bottom, left):
     """Title (image ``i``, its energy and speed; the transition state ``s`` in colour),
     limits and axis labels (on the ``bottom`` row and ``left`` column) of one panel of
@@ -199,6 +220,8 @@ def _label_snapshot(ax, st, sc, i, s, label, extent, bottom, left):
         for sp_ in ax.spines.values():
             sp_.set_color(TS_COLOR)
             sp_.set_linewidth(2.0)
+    if sc.wall is not None:
+        _draw_walls(ax, sc, extent)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
