@@ -301,6 +301,15 @@ def _print_wall(sc, plan):
           f"between the walls, a sessile droplet on the lower wall")
 
 
+def _no_wall(sc, command):
+    """``command`` does not handle a [wall] table yet: a one-line error (exit 1)."""
+    if sc.wall is not None:
+        from pyworkflow.errors import SceneError
+
+        raise SceneError(f"'wall': `{command}` does not handle a scene with a [wall] table yet "
+                         f"(`path`, `check` and `report` do)")
+
+
 def _dynamics(a):
     from pyworkflow.config import resources
     from pyworkflow.config import scene as S
@@ -310,6 +319,7 @@ def _dynamics(a):
 
     _positive("--steps", a.steps)
     sc = S.load(a.scene)
+    _no_wall(sc, "dynamics")
     out = a.outdir or f"dynamics-{atomic.safe_name(sc.name)}"
     resources.require(sc, images=1, what="dynamics")
     with _made_folder(out), lock.hold(out):  # one run per output folder
@@ -360,6 +370,7 @@ def _continuum(a):
     _finite("--points-per-width", a.points_per_width, C.MIN_POINTS_PER_WIDTH,
             what=" (grid points per interface half-width; default 4)")
     sc = S.load(a.scene)
+    _no_wall(sc, "continuum")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
@@ -393,6 +404,7 @@ def _refine(a):
         if not (math.isfinite(f) and f > 0):
             raise UserError(f"--factors takes finite refinement factors > 0, got {f}")
     sc = S.load(a.scene)
+    _no_wall(sc, "refine")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)

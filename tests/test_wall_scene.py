@@ -66,6 +66,10 @@ def test_wall_table_needs_its_keys_and_refuses_what_is_not_built():
     with pytest.raises(SceneError, match="'path.engine'"):
         S.from_dict(d)
     d = _scene_dict()
+    d["path"]["method"] = "gmam"
+    with pytest.raises(SceneError, match="'path.method'"):
+        S.from_dict(d)
+    d = _scene_dict()
     d["particles"]["lattice"] = "hex"
     with pytest.raises(SceneError, match="'particles.lattice'"):
         S.from_dict(d)
@@ -252,3 +256,15 @@ def test_report_draws_the_wall_path(wall_path, tmp_path):
     assert r.returncode == 0
     files = report(out, tmp_path)
     assert len(files) == 3 and all(Path(f).stat().st_size > 10_000 for f in files)
+
+
+@pytest.mark.parametrize("argv", [["dynamics", str(WALL2D), "-o", "DIR"], ["continuum", str(WALL2D)],
+                                  ["refine", str(WALL2D)]])
+def test_commands_without_walls_refuse_a_wall_scene(argv, tmp_path):
+    """Commands that would ignore the wall say so in one line, exit 1, and make nothing."""
+    argv = [str(tmp_path / "d") if a == "DIR" else a for a in argv]
+    r = subprocess.run([sys.executable, "-m", "pyworkflow", *argv], capture_output=True, text=True,
+                       cwd=tmp_path, timeout=120, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.startswith("error: 'wall'") and r.stderr.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []

@@ -198,6 +198,9 @@ def _check_wall(s):
     if s.path.engine == "array":
         raise SceneError("'path.engine' = \"array\" does not handle a [wall] table yet; use "
                          "\"multi-image\" or \"per-image\"")
+    if s.path.method == "gmam":
+        raise SceneError("'path.method' = \"gmam\" does not handle a [wall] table yet (it runs on "
+                         "the array engine); use \"string\"")
 
 
 def _check_dynamics(dy):
