@@ -248,6 +248,10 @@ def _check(a):
     from pyworkflow.config.plan import resolve
 
     plan = resolve(sc)
+    if sc.wall is not None:
+        from pyworkflow.path.setup import wall_plan
+
+        plan = wall_plan(plan, sc)
     print(f"droplet (classical nucleation in this box): critical radius {win['R_star']:.3g}, "
           f"stable radius {win['R_B']:.3g}, initial radius {plan.droplet_radius:.3g}")
     print("plan (every automatic choice; the path file stores it as attribute 'plan'):")
@@ -276,9 +280,42 @@ def _check(a):
         print(f"shear: fix shear/forcing c {sh.c} nx {sh.nx} eps1 {sh.eps1} eps2 {sh.eps2}; "
               f"the path runs from the sheared vapor III to the sheared droplet IV "
               f"(README, Shear flow)")
+    if sc.wall is not None:
+        _print_wall(sc, plan)
     resources.require(sc)
     print("ok")
     return EXIT_OK
+
+
+def _print_wall(sc, plan):
+    """The wall lines of ``check``: geometry, solid atoms, eps_w and the continuum's angle."""
+    from pyworkflow.physics import walls as WL
+
+    w, a = sc.wall, WL.axis(sc)
+    L, t = sc.box[a], WL.thickness(sc)
+    ns = len(WL.solid_positions(sc))
+    lb = " x ".join(f"{v:g}" for v in WL.lammps_box(sc))
+    print(f"wall: normal {w.normal}, walls at {w.normal} = 0 and {L:g} (not periodic for the fluid); "
+          f"solid: {WL.rows(sc)} rows (thickness {t:g}{', auto: ceil(cutoff/spacing) rows' if w.thickness == 'auto' else ''}), "
+          f"{ns} atoms of type {WL.SOLID_TYPE}, density rho_s {WL.solid_density(sc):g} "
+          f"(mass {WL.solid_masses(sc)[0]:g} each), one slab in the periodic LAMMPS box {lb}")
+    src = (f"eps_w = {plan.wall_eps:.6g} (set in the scene; pair_coeff 1 {WL.SOLID_TYPE} wall eps_w)"
+           if w.eps_w is not None else
+           f"contact_angle {w.contact_angle:g} -> eps_w = {plan.wall_eps:.6g} "
+           f"(pair_coeff 1 {WL.SOLID_TYPE} wall eps_w; the continuum's Young map for this fluid, "
+           f"kernel, rho_s and pb)")
+    print(f"wall: {src}, which realizes {plan.wall_angle:.4f} degrees in the continuum "
+          f"(the particle wall: a few degrees more, README \"Walls\"); endpoints: uniform vapor "
+          f"between the walls, a sessile droplet on the lower wall")
+
+
+def _no_wall(sc, command):
+    """``command`` does not handle a [wall] table yet: a one-line error (exit 1)."""
+    if sc.wall is not None:
+        from pyworkflow.errors import SceneError
+
+        raise SceneError(f"'wall': `{command}` does not handle a scene with a [wall] table yet "
+                         f"(`path`, `check` and `report` do)")
 
 
 def _dynamics(a):
@@ -290,6 +327,7 @@ def _dynamics(a):
 
     _positive("--steps", a.steps)
     sc = S.load(a.scene)
+    _no_wall(sc, "dynamics")
     out = a.outdir or f"dynamics-{atomic.safe_name(sc.name)}"
     resources.require(sc, images=1, what="dynamics")
     with _made_folder(out), lock.hold(out):  # one run per output folder
@@ -340,6 +378,7 @@ def _continuum(a):
     _finite("--points-per-width", a.points_per_width, C.MIN_POINTS_PER_WIDTH,
             what=" (grid points per interface half-width; default 4)")
     sc = S.load(a.scene)
+    _no_wall(sc, "continuum")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
@@ -373,6 +412,7 @@ def _refine(a):
         if not (math.isfinite(f) and f > 0):
             raise UserError(f"--factors takes finite refinement factors > 0, got {f}")
     sc = S.load(a.scene)
+    _no_wall(sc, "refine")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
