@@ -13,8 +13,10 @@ the fixed-position fields (DESIGN.md §8, issue 22), from the string's path.
 3. After every round the file ``OUT`` is written (a checkpoint: the path, the
    multiplier and penalty of the end condition, the segment durations, the history); ``--resume`` continues
    from it with the same numbers as an uninterrupted run.  Converged when the end
-   condition holds to ``GAP_TOL`` and the action changed by less than
-   ``path.gmam_tol`` (relative) over a round.
+   condition holds to ``GAP_TOL``, the action changed by less than ``path.gmam_tol``
+   (relative) over a round and no segment is longer than ``SPREAD_MAX`` times the mean
+   (:func:`segment_spread`: the free durations let a segment stretch across the barrier,
+   where the midpoint rule does not see it).
 
 The file (:mod:`pyworkflow.io.pathfile`) has method "gmam", ``action`` = S (energy; the
 rate is S / kT), ``images/time``, and in group ``mam``: ``action_string`` (the
@@ -41,6 +43,10 @@ from pyworkflow.runtime.interrupt import SignalGuard
 from pyworkflow.runtime.progress import root_bar, say, warn
 
 GAP_TOL = 1e-6  # |q_{K-1} - q_B| / |q_B - q_A| at convergence
+SPREAD_MAX = 3.0  # the longest segment (in (m, P)) against the mean at convergence: a
+# longer one is under-resolved, and the midpoint rule can cross the barrier in it nearly
+# for free (measured on the tiny scene at c = 0: a segment 4.3x the mean, tau = 116,
+# carried the path from vapor to droplet and the action fell to 0.14x the barrier)
 CROSSING_REST = 1e-3  # the part of S the path after the crossing image may still add
 
 
@@ -56,6 +62,13 @@ def _string_scene(scene: Scene) -> Scene:
 
 def _array_scene(scene: Scene) -> Scene:
     return dataclasses.replace(scene, path=dataclasses.replace(scene.path, engine="array"))
+
+
+def segment_spread(path) -> float:
+    """The longest segment of the path in (m, P) (Euclidean) over the mean segment."""
+    X = np.hstack([path.Q, path.P])
+    dl = np.linalg.norm(np.diff(X, axis=0), axis=1)
+    return float(dl.max() / max(dl.mean(), 1e-300))
 
 
 def crossing(dS) -> int:
@@ -130,7 +143,9 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
                 hist["residual"].append(change)
                 hist["barrier"].append(r.S)
                 hist["wall_time"].append(time.perf_counter() - t0)
-                converged = r.gap < GAP_TOL and change < scene.path.gmam_tol
+                spread = segment_spread(path)
+                converged = (r.gap < GAP_TOL and change < scene.path.gmam_tol
+                             and spread <= SPREAD_MAX)
                 state = _state(su, fs, st, scene, path, r, lam, mu, done, hist, S_string, converged)
                 pathfile.write(out, state)
                 if bar is not None:
@@ -143,6 +158,9 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
                     break
         if bar is not None:
             bar.close()
+        if converged is False and segment_spread(path) > SPREAD_MAX:
+            warn(f"a segment of the path is {segment_spread(path):.2g}x the mean length (more "
+                 f"than {SPREAD_MAX:g}x): under-resolved, its action is not to be trusted")
         final = pathfile.read(out)
         say(f"gmam: action S = {final.action:.6g} (energy; the string's path {S_string:.6g}), "
             f"{done} rounds, end gap {final.mam['gap']:.1e}, converged {converged}")
