@@ -78,6 +78,7 @@ def _every_key():
 
 
 SHEAR = "\n[shear]\nc = 0.05\nnx = 2\neps1 = 1.5\neps2 = 1.0\n"
+WALL = "\n[wall]\nnormal = \"y\"\ncontact_angle = 90.0\n"  # (walls refuse [shear])
 
 
 @pytest.mark.parametrize("table,key", _every_key(), ids=lambda v: v)
@@ -87,7 +88,7 @@ def test_every_key_of_every_table_is_type_checked(table, key):
     import copy
     import tomllib
 
-    base = tomllib.loads(TEXT + SHEAR + "\n[dynamics]\n")
+    base = tomllib.loads(TEXT + (WALL if table == "wall" else SHEAR) + "\n[dynamics]\n")
     full = f"{table}.{key}" if table else key
     for bad in ({"a": 1}, "x1"):
         if bad == "x1" and key == "name":
