@@ -90,3 +90,39 @@ def test_gmam_resume_after_one_round_is_bit_for_bit(two_rounds, tmp_path):
                                         ("method = \"mam\"", "path.method")])
 def test_gmam_keys_are_checked(tmp_path, capsys, extra, key):
     cli_error(["path", _scene(tmp_path, extra), "-o", str(tmp_path / "x.h5")], capsys, key)
+
+
+def test_gmam_sigint_keeps_the_last_round_and_resumes(tmp_path):
+    """SIGINT during the minimization: the run ends after the round it is in (exit 2),
+    the file holds that round's checkpoint (method gmam, not converged), the message
+    gives the resume command with --method gmam, and --resume continues from it."""
+    import signal
+    import time
+
+    sc = _scene(tmp_path, "gmam_inner = 5")
+    out = tmp_path / "s.h5"
+    p = subprocess.Popen([sys.executable, "-m", "pyworkflow", "path", sc, "-o", str(out), "--method",
+                          "gmam", "--max-iter", "200", "--quiet"], cwd=ROOT,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t = time.monotonic()
+    while time.monotonic() - t < 300:
+        try:
+            with h5py.File(out, "r") as f:
+                if f.attrs.get("method") == "gmam" and f.attrs["iteration"] >= 1:
+                    break
+        except (OSError, KeyError):
+            pass
+        assert p.poll() is None, "the run ended before its first gMAM round"
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 2, err
+    assert "--method gmam --resume" in err and "Traceback" not in err
+    with h5py.File(out, "r") as f:
+        assert f.attrs["method"] == "gmam" and not f.attrs["converged"]
+        done = int(f.attrs["iteration"])
+    assert 1 <= done < 200
+    r = _run(sc, "-o", str(out), "--method", "gmam", "--max-iter", str(done + 1), "--resume")
+    assert r.returncode == 2, r.stderr
+    with h5py.File(out, "r") as f:
+        assert int(f.attrs["iteration"]) == done + 1
