@@ -39,7 +39,11 @@ resolution near that point, and the action converges from above as the images gr
 (measured on the damped oscillator: error 4.5e-3, 1.1e-3, 2.6e-4 at 20, 40, 80 images).
 The action has local minima for underdamped systems (paths that spiral fewer times):
 start from a good path (the fluid: the string's path, whose time comes from the mass
-equation).
+equation).  Caution: nothing bounds a segment's length, and a long segment can cross a
+barrier where the midpoint rule does not see it (measured on the fluid at 7 images: a
+segment 4.3x the mean carried the path from vapor to droplet and S fell to 0.14x the
+barrier, analysis/study_mam_fluid.py); pyworkflow.path.gmam_run refuses to call such a
+path converged.
 
 A :class:`System` provides the drift, its vector-Jacobian products, the linear map C
 and the metric solve; the systems with a known answer are in
