@@ -44,7 +44,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -52,6 +51,7 @@ from pyworkflow.continuum.wall import PlanarWall  # noqa: E402
 from pyworkflow.lammps.session import PairSettings, ParticleSystem  # noqa: E402
 from pyworkflow.physics.kernel import Kernel  # noqa: E402
 from pyworkflow.physics.models import DoubleWell  # noqa: E402
+from pyworkflow.testing.reference import minimize_masses  # noqa: E402
 
 A, RV, RL, KAPPA = 0.5, 1.0, 3.0, 1.0
 
@@ -64,19 +64,9 @@ def column(dx, Lx, Ly, wall_rows, rho_s):
 
 
 def relax(s, m0, free):
-    """min F_h over the masses of the free atoms (m > 0); returns (F_min, masses)."""
-    m = m0.copy()
-
-    def fun(z):
-        m[free] = z
-        s.set_masses(m)
-        s.evaluate()
-        return s.energy(), s.split_forces()[2][free]
-
-    z0 = m0[free]
-    res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=[(1e-9 * z0.max(), None)] * len(z0),
-                   options=dict(maxiter=20000, maxfun=40000, ftol=1e-15, gtol=1e-11, maxcor=30))
-    m[free] = res.x
+    """min F_h over the masses of the free atoms (m > 0); returns (F_min, masses, result)."""
+    res, m = minimize_masses(s, m0, free, 1e-9 * float(np.max(m0[free])), maxiter=20000,
+                             maxfun=40000, ftol=1e-15, gtol=1e-11, maxcor=30)
     return res.fun, m, res
 
 

@@ -551,8 +551,6 @@ def test_particle_young_angle_follows_the_continuum():
     never call the continuum code."""
     import math
 
-    from scipy.optimize import minimize
-
     from pyworkflow.continuum.wall import PlanarWall
     from pyworkflow.physics.kernel import Kernel
     from pyworkflow.physics.models import DoubleWell
@@ -562,19 +560,10 @@ def test_particle_young_angle_follows_the_continuum():
     g = np.array([((i + 0.5) * dx, (j + 0.5) * dx) for i in range(nx) for j in range(ny + rows)])
     box = (nx * dx, (ny + rows) * dx)
 
+    from pyworkflow.testing.reference import minimize_masses
+
     def relax(s, m0, free):
-        m = m0.copy()
-
-        def fun(z):
-            m[free] = z
-            s.set_masses(m)
-            s.evaluate()
-            return s.energy(), s.split_forces()[2][free]
-
-        z0 = m0[free]
-        res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=[(1e-9, None)] * len(z0),
-                       options=dict(maxiter=5000, ftol=1e-15, gtol=1e-11))
-        return res.fun
+        return minimize_masses(s, m0, free, 1e-9, maxiter=5000, ftol=1e-15, gtol=1e-11)[0].fun
 
     pair = PairSettings(sigma=sigma, kappa=KAPPA, fe=FE, split=True, stabilize=stab)
     # gamma_lv: a liquid slab in vapor, two interfaces, no wall

@@ -215,6 +215,30 @@ def autodiff_forces(ph: Physics, n: int):
     return jax.jit(forces)
 
 
+def friction_functions(ph: Physics, n: int):
+    """The pair friction of the style (doc "Friction"), for N = ``n`` atoms:
+    ``gamma(m, rho, I, J, g1)`` the pair coefficients m_i m_j g1 / (rho_i rho_j)
+    (eta_i + eta_j)/2 (Pn,), eta(rho) linear between (r1, eta_v) and (r2, eta_l) and never
+    below min(eta_v, eta_l); ``force(gam, v, I, J, dx)`` = -R v (N, d) for velocities v
+    (N, d) (alpha = 1, beta = d + 2; I sorted).  Shared by :func:`image_function` and
+    the minimum action method's noise metric (pyworkflow.path.mam_fluid)."""
+    (ev, el), (r1, r2) = ph.eta, ph.etarho
+    seg = jax.ops.segment_sum
+
+    def gamma(m, rho, I, J, g1):
+        eta = jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
+        return m[I] * m[J] * g1 / (rho[I] * rho[J]) * 0.5 * (eta[I] + eta[J])
+
+    def force(gam, v, I, J, dx):
+        vij = v[I] - v[J]
+        evr = jnp.sum(dx * vij, axis=1) / jnp.sum(dx * dx, axis=1)
+        fd = -gam[:, None] * (vij + (ph.dim + 2.0) * evr[:, None] * dx)
+        ff = seg(fd, I, n, indices_are_sorted=True) - seg(fd, J, n)
+        return ff
+
+    return gamma, force
+
+
 def image_function(ph: Physics, n: int):
     """One image's evaluation (not compiled; differentiable: the minimum action method
     takes its vector-Jacobian products): ``one(m, p, I, J, DX, W, G1, G2, ND, eps)`` with
@@ -236,6 +260,9 @@ def image_function(ph: Physics, n: int):
 
     def segI(x, I):
         return seg(x, I, n, indices_are_sorted=True)
+
+    if ph.eta is not None:
+        fgamma, fforce = friction_functions(ph, n)
 
     def one(m, p, I, J, dx, w, g1, g2, nd, eps):
         mi, mj = m[I], m[J]
@@ -265,14 +292,7 @@ def image_function(ph: Physics, n: int):
         if ph.eta is None:
             ff = jnp.zeros_like(fc)
         else:
-            (ev, el), (r1, r2) = ph.eta, ph.etarho
-            eta = jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
-            v = p / m[:, None]
-            gam = mi * mj * g1 / (rho[I] * rho[J]) * 0.5 * (eta[I] + eta[J])
-            vij = v[I] - v[J]
-            evr = jnp.sum(dx * vij, axis=1) / jnp.sum(dx * dx, axis=1)
-            fd = -gam[:, None] * (vij + (ph.dim + 2.0) * evr[:, None] * dx)
-            ff = segI(fd, I) - seg(fd, J, n)
+            ff = fforce(fgamma(m, rho, I, J, g1), p / m[:, None], I, J, dx)
         return F, fc, ff, mu, jnp.stack([jnp.min(rho), jnp.max(rho)])
 
     return one

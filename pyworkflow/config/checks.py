@@ -366,6 +366,11 @@ def _check_cap(s, R, w, key, val, box):
             f"with walls normal to {s.wall.normal}")
 
 
+def _hand_set(value) -> bool:
+    """A key given as a number (not "auto", not a boolean)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def check_feasible(s) -> None:
     """The numbers the path run will compute with are usable (SceneError naming the key):
     a vapor of positive density, a subsonic forcing, hand-set method keys within
@@ -381,7 +386,7 @@ def check_feasible(s) -> None:
                          f"rho = 0); use rho_v > 0")
     rho = np.linspace(fl.rho_v, fl.rho_l, 201)
     f2 = float(np.max(np.abs(fl.d2f(rho))))  # energy x volume / mass^2: the penalty's unit
-    if isinstance(p.stabilize, (int, float)) and not isinstance(p.stabilize, bool):
+    if _hand_set(p.stabilize):
         from pyworkflow.physics.stabilize import SAFETY, required_penalty
 
         scale = max(SAFETY * required_penalty(s, background=False), f2)
@@ -391,7 +396,7 @@ def check_feasible(s) -> None:
                              f"penalty that stabilizes every grid-scale mode): the explicit step "
                              f"shrinks as 1/eps and the string cannot move; use \"auto\" or at "
                              f"most {HAND_SET_MAX * scale:.4g}")
-    if isinstance(fl.p_background, (int, float)) and not isinstance(fl.p_background, bool):
+    if _hand_set(fl.p_background):
         scale = fl.rho_l ** 2 * f2  # rho^2 f'': the bulk modulus
         if fl.p_background > HAND_SET_MAX * scale:
             raise SceneError(f"'fluid.p_background' = {fl.p_background!r} is "
@@ -399,7 +404,7 @@ def check_feasible(s) -> None:
                              f"= {scale:.4g}: its stiffness swamps the free energy's and the "
                              f"string does not converge; use \"auto\" (the pressure floor) or at "
                              f"most {HAND_SET_MAX * scale:.4g}")
-    if isinstance(pa.momentum_weight, (int, float)) and not isinstance(pa.momentum_weight, bool):
+    if _hand_set(pa.momentum_weight):
         from pyworkflow.config.plan import natural_momentum_weight
 
         nat = natural_momentum_weight(fl)

@@ -251,10 +251,15 @@ class PlanarWall:
             rho, E, it, gmax = self._minimize(rho, m, h, chi, dchi, 0.0)
         return Profile(x, rho, E, it, gmax)
 
+    def bulk(self, phase) -> float:
+        """The bulk density of ``phase`` ("vapor" or "liquid") the wall profile starts
+        from and decays to: the binodal's."""
+        rv, rl = self.model.binodal()
+        return {"vapor": rv, "liquid": rl}[phase]
+
     def wall(self, eps_w, phase) -> Profile:
         """gamma_sv (phase "vapor") or gamma_sl ("liquid") at wetting strength eps_w."""
-        rv, rl = self.model.binodal()
-        rb = {"vapor": rv, "liquid": rl}[phase]
+        rb = self.bulk(phase)
         x, xm, h, chi, dchi = self._grid(wall=True)
         rho = np.full(len(x), rb)
         free = np.ones(len(x), bool)
@@ -392,17 +397,12 @@ def supersaturated_wall(scene):
     rl = float(brentq(lambda r: float(model.df(r)) - mu, s_hi, 3.0 * float(fl.rho_l)))
 
     class AtMu(PlanarWall):
-        def wall(self, eps_w, phase):
+        def bulk(self, phase):
             rb = {"vapor": rv, "liquid": rl}[phase]
             # the excess over the phase's own bulk grand potential -p_b (the two bulk
             # phases at this mu have different pressures)
             self.coex = {"mu": mu, "p": rb * mu - float(model.f(rb)) + base.pb}
-            x, xm, h, chi, dchi = self._grid(wall=True)
-            rho = np.full(len(x), rb)
-            free = np.ones(len(x), bool)
-            free[-1] = False
-            rho, E, it, gmax = self._minimize(rho, free, h, chi, dchi, float(eps_w))
-            return Profile(x, rho, E, it, gmax)
+            return rb
 
     w = AtMu(base.model, base.kappa, base.kernel, base.rho_s, pb=base.pb)
     w._glv = base.gamma_lv()

@@ -190,23 +190,30 @@ def _write_file(tmp, st: PathState):
         if st.time is not None:
             g["time"] = np.asarray(st.time, dtype=float)
         if st.mam is not None:
-            mg = f.create_group("mam")
-            for k, v in st.mam.items():
-                if isinstance(v, np.ndarray):
-                    mg[k] = v
-                else:
-                    mg.attrs[k] = v
+            _write_group(f, "mam", st.mam)
         f.create_group("particles")["positions"] = st.positions
         h = f.create_group("history")
         for k in ("residual", "barrier", "wall_time"):
             h[k] = np.asarray(st.history[k], dtype=float)
         if st.stepper is not None:
-            sg = f.create_group("stepper")
-            for k, v in st.stepper.items():
-                if isinstance(v, np.ndarray):
-                    sg[k] = v
-                else:
-                    sg.attrs[k] = v
+            _write_group(f, "stepper", st.stepper)
+
+
+def _write_group(f, name, d: dict):
+    """A dict as group ``name``: arrays as datasets, everything else as attributes."""
+    g = f.create_group(name)
+    for k, v in d.items():
+        if isinstance(v, np.ndarray):
+            g[k] = v
+        else:
+            g.attrs[k] = v
+
+
+def _read_group(f, name):
+    """The dict of :func:`_write_group` (None without the group)."""
+    if name not in f:
+        return None
+    return {**{k: f[name][k][...] for k in f[name]}, **dict(f[name].attrs)}
 
 
 def _method_attrs(a) -> dict:
@@ -248,12 +255,10 @@ def read(path) -> PathState:
             plan=str(a.get("plan", "")),
             scene=str(a["scene"]),
             history={k: list(f["history"][k][...]) for k in ("residual", "barrier", "wall_time")},
-            stepper=({**{k: f["stepper"][k][...] for k in f["stepper"]}, **dict(f["stepper"].attrs)}
-                     if "stepper" in f else None),
+            stepper=_read_group(f, "stepper"),
             action=float(a.get("action", np.nan)),
             time=g["time"][...] if "time" in g else None,
-            mam=({**{k: f["mam"][k][...] for k in f["mam"]}, **dict(f["mam"].attrs)}
-                 if "mam" in f else None),
+            mam=_read_group(f, "mam"),
         )
     return st
 

@@ -132,7 +132,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         bar = root_bar(rounds, "gmam", quiet)
         if bar is not None:
             bar.update(min(done, rounds))
-        converged = False
+        converged, state = False, None
         with SignalGuard(defer=True) as guard:
             while done < rounds:
                 r = M.minimize_action(path, fs, qB=qB, rounds=1, inner=scene.path.gmam_inner,
@@ -161,7 +161,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         if converged is False and segment_spread(path) > SPREAD_MAX:
             warn(f"a segment of the path is {segment_spread(path):.2g}x the mean length (more "
                  f"than {SPREAD_MAX:g}x): under-resolved, its action is not to be trusted")
-        final = pathfile.read(out)
+        final = state if state is not None else pathfile.read(out)  # (resumed at its end)
         say(f"gmam: action S = {final.action:.6g} (energy; the string's path {S_string:.6g}), "
             f"{done} rounds, end gap {final.mam['gap']:.1e}, converged {converged}")
         return final

@@ -41,7 +41,7 @@ class FluidSystem(System):
         import jax.numpy as jnp
         from jax.experimental import sparse as jsp
 
-        from pyworkflow.arrays.model import image_function, kernel_functions
+        from pyworkflow.arrays.model import friction_functions, image_function, kernel_functions
 
         eng = flow.engine
         if not hasattr(eng, "_geom"):
@@ -68,21 +68,16 @@ class FluidSystem(System):
         one = image_function(ph, n)  # the engine's explicit forces of one image
         geom = tuple(jnp.asarray(a) for a in eng._geom)
         seg = jax.ops.segment_sum
-        (ev, el), (r1, r2) = ph.eta, ph.etarho
-        beta = d + 2.0
         w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
         Ij, Jj, DXj, Wj, G1j = (jnp.asarray(a) for a in (I, J, DX, W, G1))
+        pair_gamma, pair_force = friction_functions(ph, n)  # the engine's own friction
 
         def gamma(m):
-            rho = m * w0 + seg(m[Jj] * Wj, Ij, n) + seg(m[Ij] * Wj, Jj, n)
-            eta = jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
-            return m[Ij] * m[Jj] * G1j / (rho[Ij] * rho[Jj]) * 0.5 * (eta[Ij] + eta[Jj])
+            rho = m * w0 + seg(m[Jj] * Wj, Ij, n, indices_are_sorted=True) + seg(m[Ij] * Wj, Jj, n)
+            return pair_gamma(m, rho, Ij, Jj, G1j)
 
         def friction(m, v):  # -R(m) v, (n, d)
-            vij = v[Ij] - v[Jj]
-            evr = jnp.sum(DXj * vij, axis=1) / jnp.sum(DXj * DXj, axis=1)
-            fd = -gamma(m)[:, None] * (vij + beta * evr[:, None] * DXj)
-            return seg(fd, Ij, n) - seg(fd, Jj, n)
+            return pair_force(gamma(m), v, Ij, Jj, DXj)
 
         def drift(m, p):  # b_P (n d,)
             P = p.reshape(n, d)

@@ -607,3 +607,25 @@ def random_config(dim, n_per_side=10, spacing=0.5, jitter=0.25, seed=0):
     rng = np.random.default_rng(seed + 100)
     m = spacing**dim * rng.uniform(1.0, 3.0, len(x))
     return box, x, m
+
+
+def minimize_masses(session, m0, free, lower, **options):
+    """min F_h over the masses of the ``free`` atoms of a split ``ParticleSystem`` at
+    fixed positions (L-BFGS-B with dF_h/dm from the style's mu; the others held at
+    ``m0``; masses >= ``lower``; ``options`` for scipy).  Returns (scipy result, masses
+    (N,) at the minimum)."""
+    from scipy.optimize import minimize
+
+    m = np.array(m0, dtype=float)
+
+    def fun(z):
+        m[free] = z
+        session.set_masses(m)
+        session.evaluate()
+        return session.energy(), session.split_forces()[2][free]
+
+    z0 = m[free].copy()
+    res = minimize(fun, z0, jac=True, method="L-BFGS-B", bounds=[(lower, None)] * len(z0),
+                   options=options)
+    m[free] = res.x
+    return res, m
