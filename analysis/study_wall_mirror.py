@@ -1,5 +1,10 @@
 """Mirror test of the walls (DESIGN.md §7, issue 23 (a)); not in CI (about 2 minutes).
 
+Measured (README "Walls"): the mirror wall (the default) gives 1.00983 against the
+periodic box's 2.02020, ratio 0.49987 (the strings' flows differ at the wall, no-slip and
+the remap; their Newton-Krylov critical points give 0.5 to 3e-13, tests/test_wall_mirror.py);
+the solid model's variants below stay far from 0.5.
+
 A neutral wall is a mirror plane: the nucleus of inputs/scenes/wall-2d.toml (20 x 10
 between walls at y = 0 and 10) should be half of the homogeneous nucleus of the main
 job's periodic 20 x 20 box at the same mean density (droplet-2d-small), barrier ratio
@@ -10,11 +15,12 @@ free energy per unit wall length F_h(A_wall) - F_h(A_periodic)/2 over both walls
 particles' gamma_sv at rho_mean) against the continuum's at the vapor's mu
 (:func:`pyworkflow.continuum.wall.supersaturated_wall`).
 
-Variants: the scene as shipped (rho_s = 2 rho_v, contact_angle 90 -> eps_w = 0 by the
-coexistence map); eps_w from the map at the vapor's mu (90 degrees there: the wall a
-nucleus in this vapor sees as neutral); rho_s = 2.2 (the particle wall nearest neutral
-at coexistence, 90.66 degrees in the planar tensions at eps_w = 0); ``--stabilize E``
-adds both boxes at particles.stabilize = E.
+Variants: the scene as shipped (the mirror wall, contact_angle 90 -> eps_w = 0); the
+solid model (``wall.model = "solid"``) with rho_s = 2 rho_v, contact_angle 90 -> eps_w = 0
+by its coexistence map; eps_w from that map at the vapor's mu (90 degrees there: the wall
+a nucleus in this vapor sees as neutral); rho_s = 2.2 (the solid wall nearest neutral at
+coexistence, 90.66 degrees in the planar tensions at eps_w = 0); ``--stabilize E`` adds
+both boxes at particles.stabilize = E.
 
     .venv/bin/python analysis/study_wall_mirror.py [--stabilize 1.0] [--json OUT.json]
 """
@@ -81,7 +87,8 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     wall_text, main_text = WALL.read_text(), MAIN.read_text()
-    sc = S.load(WALL)
+    solid = {"model": "solid"}
+    sc = S.parse(variant(wall_text, solid))
     sat = CW.supersaturated_wall(sc)
     eps_sat = brentq(sat.cos_theta, 0.0, 1.0, xtol=1e-8)
     g_sv_cont = {0.0: sat.tensions(0.0)[0], eps_sat: sat.tensions(eps_sat)[0]}
@@ -89,13 +96,14 @@ def main(argv=None):
           f"{eps_sat:.6g} (the coexistence map: {CW.planar_wall(sc).contact_angle(eps_sat):.2f} "
           f"degrees there); at eps_w = 0: {sat.contact_angle(0.0):.2f} degrees")
     cases = [("periodic 20x20", main_text, None, None),
-             ("wall, rho_s 2, eps_w 0 (map at coexistence)", wall_text, {}, 0.0),
-             (f"wall, rho_s 2, eps_w {eps_sat:.4g} (map at the vapor's mu)", wall_text,
-              {"eps_w": eps_sat}, eps_sat),
-             ("wall, rho_s 2.2, eps_w 0", wall_text, {"solid_density": 2.2}, None)]
+             ("mirror wall, eps_w 0", wall_text, {}, None),
+             ("solid wall, rho_s 2, eps_w 0 (map at coexistence)", wall_text, solid, 0.0),
+             (f"solid wall, rho_s 2, eps_w {eps_sat:.4g} (map at the vapor's mu)", wall_text,
+              {**solid, "eps_w": eps_sat}, eps_sat),
+             ("solid wall, rho_s 2.2, eps_w 0", wall_text, {**solid, "solid_density": 2.2}, None)]
     if a.stabilize is not None:
         cases += [(f"periodic 20x20, stabilize {a.stabilize:g}", main_text, None, None),
-                  (f"wall, rho_s 2, eps_w 0, stabilize {a.stabilize:g}", wall_text, {}, 0.0)]
+                  (f"mirror wall, eps_w 0, stabilize {a.stabilize:g}", wall_text, {}, None)]
     rows = []
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)

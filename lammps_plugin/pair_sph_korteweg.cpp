@@ -19,6 +19,10 @@
    and each fluid-solid pair adds eps_w m_i m_s W(r_is), i.e. sum_i m_i eps_w psi_i
    with psi_i = sum_s m_s W(r_is); fluid-solid pairs have the friction and noise of
    fluid pairs (with the fluid's eta), solid-solid pairs no force at all.
+   'pair_coeff I I solid mirror': the solid atoms stand for mirror images of fluid
+   atoms (the driver gives them their partners' masses; the doc's "Mirror walls"): the
+   same, except that the grid-scale penalty ('stabilize') counts them like fluid
+   neighbors, so F_h is that of the fluid continued evenly across the wall.
 
    Two-pass many-body compute in the shape of pair eam:
      forward comm of masses -> pass 1 (rho, g) -> reverse comm (newton on)
@@ -776,13 +780,15 @@ void PairSPHKorteweg::number_density()
   for (int ii = 0; ii < inum; ii++) {
     const int i = ilist[ii];
     double ni = w0;
-    // walls: fluid pairs only (the penalty is on the fluid's mass modes)
+    // walls: fluid pairs only (the penalty is on the fluid's mass modes); mirror images
+    // count as fluid neighbors of fluid atoms
     const int si = wall_flag ? solid_t[type[i]] : 0;
     for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
       const int j = pair_j[k];
-      if (wall_flag && (si || solid_t[type[j]])) continue;
-      ni += pair_w[k];
-      if (newton || j < nlocal) numd[j] += pair_w[k];
+      const int sj = wall_flag ? solid_t[type[j]] : 0;
+      if (si == 1 || sj == 1 || (si && sj)) continue;    // true solids, solid-solid pairs
+      if (!si) ni += pair_w[k];
+      if (!sj && (newton || j < nlocal)) numd[j] += pair_w[k];
     }
     numd[i] += ni;
   }
@@ -813,7 +819,7 @@ void PairSPHKorteweg::wall_psi()
     for (bigint k = pair_first[ii]; k < pair_last[ii]; k++) {
       const int j = pair_j[k];
       const int sj = solid_t[type[j]];
-      if (si == sj) continue;
+      if (si == sj || si == 2 || sj == 2) continue;    // mirror images count as fluid
       if (!si)
         psiw[i] += mass[j] * pair_w[k];
       else if (newton || j < nlocal)
@@ -1125,7 +1131,7 @@ void PairSPHKorteweg::force_range(int iifrom, int iito, Accum &acc)
       const double rdu = dx * ux + dy * uy + dz * uz;
       double cr = cu * (ai * mj + acoef[j] * mi) - g2 * rdu;
       if (STAB) {
-        if (si == sj)
+        if (si == sj || si == 2 || sj == 2)    // fluid pairs; mirror images count as fluid
           cr += cu * (ali + bcoef[j]);
         else {
           // fluid-solid: the penalty does not see the pair (n_i, rho_i - psi_i are fluid
@@ -1573,6 +1579,8 @@ void PairSPHKorteweg::allocate()
 /* ----------------------------------------------------------------------
    pair_coeff I J                 the types (pairs) this style covers, fluid by default
    pair_coeff I I solid           types I are solid (wall particles, frozen by the user)
+   pair_coeff I I solid mirror    the same, standing for mirror images of fluid atoms
+                                  (the penalty 'stabilize' counts them as fluid)
    pair_coeff I J wall eps_w      the wetting strength of the fluid-solid pairs I J
    (I, J may be ranges or * as in every LAMMPS pair style; the bulk parameters are
    those of pair_style; a fluid-solid pair without 'wall' has eps_w = 0)
@@ -1580,16 +1588,19 @@ void PairSPHKorteweg::allocate()
 
 void PairSPHKorteweg::coeff(int narg, char **arg)
 {
-  const char *usage = "use 'pair_coeff I J', 'pair_coeff I I solid' or 'pair_coeff I J wall eps_w'";
+  const char *usage = "use 'pair_coeff I J', 'pair_coeff I I solid [mirror]' or 'pair_coeff I J wall eps_w'";
   if (narg < 2) error->all(FLERR, "Pair style sph/korteweg: pair_coeff needs two types ({})", usage);
   int role = 0;    // 0: plain, 1: solid, 2: wall
+  int solidkind = 1;    // 1: solid, 2: solid mirror
   double eps = 0.0;
   if (narg > 2) {
     const std::string kw = arg[2];
     if (kw == "solid") {
-      if (narg != 3)
-        error->all(FLERR, "Pair style sph/korteweg: 'pair_coeff {} {} solid' takes no value, got '{}'",
-                   arg[0], arg[1], arg[3]);
+      if (narg == 4 && std::string(arg[3]) == "mirror")
+        solidkind = 2;
+      else if (narg != 3)
+        error->all(FLERR, "Pair style sph/korteweg: 'pair_coeff {} {} solid' takes no value or "
+                          "'mirror', got '{}'", arg[0], arg[1], arg[3]);
       role = 1;
     } else if (kw == "wall") {
       if (narg != 4)
@@ -1612,7 +1623,7 @@ void PairSPHKorteweg::coeff(int narg, char **arg)
     error->all(FLERR, "Pair style sph/korteweg: 'solid' declares types: give the same types twice, "
                       "'pair_coeff I I solid' (got {} {})", arg[0], arg[1]);
   if (role == 1)
-    for (int i = ilo; i <= ihi; i++) solidflag[i] = 1;
+    for (int i = ilo; i <= ihi; i++) solidflag[i] = solidkind;
   int count = 0;
   for (int i = ilo; i <= ihi; i++)
     for (int j = (jlo > i ? jlo : i); j <= jhi; j++) {
@@ -1640,13 +1651,13 @@ void PairSPHKorteweg::init_walls()
   if (!allocated) return;
   for (int t = 1; t <= nt; t++)
     if (solidflag[t]) {
-      solid_t[t] = 1;
+      solid_t[t] = solidflag[t];    // 1: solid, 2: mirror images
       wall_flag = 1;
     }
   for (int i = 1; i <= nt; i++)
     for (int j = i; j <= nt; j++) {
       if (!wallset[i][j]) continue;
-      if (solidflag[i] == solidflag[j])
+      if ((solidflag[i] != 0) == (solidflag[j] != 0))
         error->all(FLERR, "Pair style sph/korteweg: 'pair_coeff {} {} wall {}' needs one fluid and "
                           "one solid type, but types {} and {} are both {} (declare the wall type "
                           "with 'pair_coeff J J solid')", i, j, epsw[i][j], i, j,
@@ -1894,7 +1905,8 @@ void PairSPHKorteweg::read_restart_settings(FILE *fp)
 
 void PairSPHKorteweg::write_data(FILE *fp)
 {
-  for (int i = 1; i <= atom->ntypes; i++) fprintf(fp, solidflag[i] ? "%d solid\n" : "%d\n", i);
+  for (int i = 1; i <= atom->ntypes; i++)
+    fprintf(fp, solidflag[i] == 2 ? "%d solid mirror\n" : solidflag[i] ? "%d solid\n" : "%d\n", i);
 }
 
 void PairSPHKorteweg::write_data_all(FILE *fp)
@@ -1902,7 +1914,7 @@ void PairSPHKorteweg::write_data_all(FILE *fp)
   for (int i = 1; i <= atom->ntypes; i++)
     for (int j = i; j <= atom->ntypes; j++) {
       if (i == j && solidflag[i])
-        fprintf(fp, "%d %d solid\n", i, j);
+        fprintf(fp, solidflag[i] == 2 ? "%d %d solid mirror\n" : "%d %d solid\n", i, j);
       else if (wallset[i][j])
         fprintf(fp, "%d %d wall %.17g\n", i, j, epsw[i][j]);
       else

@@ -288,25 +288,50 @@ def _check(a):
 
 
 def _print_wall(sc, plan):
-    """The wall lines of ``check``: geometry, solid atoms, eps_w and the continuum's angle."""
+    """The wall lines of ``check``: geometry, wall atoms, eps_w and the continuum's angle."""
     from pyworkflow.physics import walls as WL
 
     w, a = sc.wall, WL.axis(sc)
     L, t = sc.box[a], WL.thickness(sc)
     ns = len(WL.solid_positions(sc))
     lb = " x ".join(f"{v:g}" for v in WL.lammps_box(sc))
-    print(f"wall: normal {w.normal}, walls at {w.normal} = 0 and {L:g} (not periodic for the fluid); "
-          f"solid: {WL.rows(sc)} rows (thickness {t:g}{', auto: ceil(cutoff/spacing) rows' if w.thickness == 'auto' else ''}), "
-          f"{ns} atoms of type {WL.SOLID_TYPE}, density rho_s {WL.solid_density(sc):g} "
-          f"(mass {WL.solid_masses(sc)[0]:g} each), one slab in the periodic LAMMPS box {lb}")
-    src = (f"eps_w = {plan.wall_eps:.6g} (set in the scene; pair_coeff 1 {WL.SOLID_TYPE} wall eps_w)"
+    head = f"wall: normal {w.normal}, walls at {w.normal} = 0 and {L:g} (not periodic for the fluid); "
+    if WL.is_mirror(sc):
+        print(head + f"mirror model: {WL.rows(sc)} rows of mirror images ({ns} atoms of type "
+              f"{WL.SOLID_TYPE}, 'pair_coeff {WL.SOLID_TYPE} {WL.SOLID_TYPE} solid mirror', their "
+              f"partners' masses), one slab in the periodic LAMMPS box {lb}")
+        knob = f"the wetting potential eps_w v(distance / {WL.field_range(sc):g}) per unit mass"
+    else:
+        print(head + f"solid model: {WL.rows(sc)} rows (thickness {t:g}"
+              f"{', auto: ceil(cutoff/spacing) rows' if w.thickness == 'auto' else ''}), "
+              f"{ns} atoms of type {WL.SOLID_TYPE}, density rho_s {WL.solid_density(sc):g} "
+              f"(mass {WL.solid_masses(sc)[0]:g} each), one slab in the periodic LAMMPS box {lb}")
+        knob = f"pair_coeff 1 {WL.SOLID_TYPE} wall eps_w"
+    src = (f"eps_w = {plan.wall_eps:.6g} (set in the scene; {knob})"
            if w.eps_w is not None else
            f"contact_angle {w.contact_angle:g} -> eps_w = {plan.wall_eps:.6g} "
-           f"(pair_coeff 1 {WL.SOLID_TYPE} wall eps_w; the continuum's Young map for this fluid, "
-           f"kernel, rho_s and pb)")
+           f"({knob}; the continuum's Young map of this fluid and wall)")
+    note = ("the particles converge to it under refinement, README \"Walls\"" if WL.is_mirror(sc)
+            else "the particle wall: a few degrees more, README \"Walls\"")
     print(f"wall: {src}, which realizes {plan.wall_angle:.4f} degrees in the continuum "
-          f"(the particle wall: a few degrees more, README \"Walls\"); endpoints: uniform vapor "
-          f"between the walls, a sessile droplet on the lower wall")
+          f"({note}); endpoints: uniform vapor between the walls, a sessile droplet on the lower wall")
+
+
+def _wall_axis(sc) -> int:
+    from pyworkflow.physics.walls import axis
+
+    return axis(sc)
+
+
+def _mirror_walls_only(sc, command):
+    """``command`` handles mirror walls (``wall.model = "mirror"``) but not the solid model:
+    a one-line error (exit 1) for the latter."""
+    if sc.wall is not None and sc.wall.model != "mirror":
+        from pyworkflow.errors import SceneError
+
+        raise SceneError(f"'wall.model' = \"{sc.wall.model}\": `{command}` handles the mirror wall "
+                         f"only (wall.model = \"mirror\", the default; its continuum is the "
+                         f"project's functional with the wall's potential)")
 
 
 def _no_wall(sc, command):
@@ -378,17 +403,22 @@ def _continuum(a):
     _finite("--points-per-width", a.points_per_width, C.MIN_POINTS_PER_WIDTH,
             what=" (grid points per interface half-width; default 4)")
     sc = S.load(a.scene)
-    _no_wall(sc, "continuum")
+    _mirror_walls_only(sc, "continuum")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
     C.require_memory(sc, a.points_per_width, a.images)
-    out = C.reference(sc, points_per_width=a.points_per_width, images=a.images)
+    out = C.scene_reference(sc, points_per_width=a.points_per_width, images=a.images)
     print(f"{sc.name}: continuum barrier {out['barrier']:.10g} (F_saddle - F_uniform, energy, lj "
           f"units); F_uniform {out['F_uniform']:.10g}, F_droplet {out['F_droplet']:.10g}, "
           f"F_saddle {out['F_saddle']:.10g}; grid {'x'.join(map(str, out['grid']['shape']))}, "
           f"grid error {out.get('grid_error', float('nan')):.1e}; saddle index "
           f"{out['saddle_index']}, {out['wall_time_total']:.1f} s")
+    if sc.wall is not None:
+        print(f"{sc.name}: walls at {sc.wall.normal} = 0 and {sc.box[_wall_axis(sc)]:g}, contact angle "
+              f"{out['wall']['contact_angle']:.4f} degrees (eps_w {out['wall']['eps_w']:.6g}); the "
+              f"homogeneous barrier of the doubled periodic box {out['homogeneous_barrier']:.10g}, "
+              f"ratio {out['ratio']:.6g} (classical nucleation f(theta) = {out['cnt_factor']:.6g})")
     if a.output:
         atomic.write_json(a.output, out, what="the continuum reference")
         print(a.output)
@@ -412,7 +442,7 @@ def _refine(a):
         if not (math.isfinite(f) and f > 0):
             raise UserError(f"--factors takes finite refinement factors > 0, got {f}")
     sc = S.load(a.scene)
-    _no_wall(sc, "refine")
+    _mirror_walls_only(sc, "refine")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)

@@ -141,3 +141,78 @@ def test_background_pressure_leaves_gamma_lv_and_wets_the_wall():
     assert b.gamma_lv() == pytest.approx(a.gamma_lv(), rel=1e-10)
     assert b.contact_angle(0.0) < 45.0
     assert b.eps_for_angle(90.0) > 1.0
+
+
+# -- the mirror wall's continuum (MirrorWall: Neumann boundary, wetting potential) ---------
+
+def _mirror(kernel=KERNEL, range_=2.0):
+    from pyworkflow.continuum.wall import MirrorWall
+
+    return MirrorWall(MODEL, KAPPA, kernel, range_=range_)
+
+
+def test_mirror_wall_is_neutral_at_zero_eps_for_every_kernel():
+    """A mirror plane: the bulk phases are the profiles, both wall tensions vanish."""
+    for kern in (KERNEL, Kernel(3, 0.3, 0.9, True)):
+        sv, sl, glv = _mirror(kern).tensions(0.0)
+        assert abs(sv) < 1e-12 and abs(sl) < 1e-12 and glv == pytest.approx(4.0 / 3.0, rel=2e-4)
+
+
+@pytest.mark.parametrize("phase", ["vapor", "liquid"])
+@pytest.mark.parametrize("eps", [-0.5, 0.5])
+def test_mirror_wall_profile_is_stationary_and_hellmann_feynman(phase, eps):
+    """The returned profile is a critical point of the discrete energy, by central
+    differences of the energy alone along random directions (relative 1e-7 of the
+    directional scale |e| h sum|d|: the energies' round-off ~1e-13 over a step 1e-5);
+    and d gamma/d eps_w = int v rho dx by central differences of the tension (1e-6)."""
+    mw = _mirror()
+    prof = mw.wall(eps, phase)
+    x, xm, h, v, _ = mw._grid(True)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        dirn = rng.normal(size=len(x)) * np.exp(-x / 2.0)  # near the wall, where the field acts
+        dirn[-1] = 0.0  # the far end is held
+        step = 1e-5
+        ep = mw._terms(prof.rho + step * dirn, h, v, None, eps)[0]
+        em = mw._terms(prof.rho - step * dirn, h, v, None, eps)[0]
+        scale = h * float(np.sum(np.abs(dirn))) * max(1.0, abs(eps))
+        assert abs(ep - em) / (2 * step) < 1e-7 * scale
+    rm = 0.5 * (prof.rho[1:] + prof.rho[:-1])
+    hf = h * float(np.sum(rm * v))
+    d = 1e-4
+    fd = (mw.wall(eps + d, phase).tension - mw.wall(eps - d, phase).tension) / (2 * d)
+    assert fd == pytest.approx(hf, rel=1e-6) and hf > 0
+
+
+def test_mirror_wall_young_map_is_monotone_and_inverted():
+    mw = _mirror()
+    angles = [mw.contact_angle(e) for e in (-0.8, -0.3, 0.0, 0.3, 0.8)]
+    assert all(a < b for a, b in zip(angles, angles[1:]))  # eps_w > 0 dries
+    assert angles[2] == pytest.approx(90.0, abs=1e-9)
+    for th in (45.0, 135.0):
+        assert mw.contact_angle(mw.eps_for_angle(th)) == pytest.approx(th, abs=1e-6)
+
+
+def test_wall_reference_vapor_tension_equals_the_planar_one():
+    """Two solvers of the mirror wall's functional: the 2D pseudo-spectral reference of
+    wall-2d at 60 degrees (even fields of the doubled box, pyworkflow.continuum.wall.wall_reference)
+    and the 1D planar profile (MirrorWall, midpoint rule, Newton).  The relaxed vapor's excess
+    grand potential per unit wall length at its own mu equals the 1D gamma_sv at that mu and
+    bulk density, to 1e-4 relative (the 1D grid h = w/40, second order: ~1e-5; the 2D grid
+    4 points per width, its potential C^2 at the range: measured 2.1e-5)."""
+    from pathlib import Path
+
+    from pyworkflow.config import scene as S
+    from pyworkflow.continuum.wall import MirrorWall, wall_reference
+
+    text = (Path(__file__).resolve().parents[1] / "inputs" / "scenes" / "wall-2d.toml").read_text()
+    sc = S.parse(text.replace("contact_angle = 90.0", "contact_angle = 60.0"))
+    out = wall_reference(sc, check_points_per_width=0)
+    v = out["vapor"]
+    mw = MirrorWall(MODEL, KAPPA, KERNEL, range_=2.0)
+    mw.coex = {"mu": v["mu"], "p": v["p_bulk"]}
+    mw.bulk = lambda phase: v["rho_bulk"]
+    g1 = mw.wall(out["wall"]["eps_w"], "vapor").tension
+    assert v["gamma_sv"] == pytest.approx(g1, rel=1e-4)
+    assert abs(g1) > 1e-2  # a wetting wall adsorbs: not a zero
+    assert 0.1 < out["ratio"] < 0.5  # wetting lowers the barrier below the mirror's half

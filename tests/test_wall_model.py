@@ -355,7 +355,7 @@ def two_type_box():
         (["pair_coeff 1 2 wall"], r"'pair_coeff 1 2 wall eps_w' takes one value, got 0"),
         (["pair_coeff 1 2 wall 0.1 0.2"], r"takes one value, got 2"),
         (["pair_coeff 1 2 wall inf"], r"instead of 'inf'"),
-        (["pair_coeff 2 2 solid 1.0"], r"'pair_coeff 2 2 solid' takes no value, got '1.0'"),
+        (["pair_coeff 2 2 solid 1.0"], r"'pair_coeff 2 2 solid' takes no value or 'mirror', got '1.0'"),
         (["pair_coeff 1 2 solid"], r"give the same types twice, 'pair_coeff I I solid' \(got 1 2\)"),
         (["pair_coeff 1 2 glue 3"], r"unknown pair_coeff keyword 'glue'"),
         (["pair_coeff 1 2 wall -0.1", "run 0"], r"'pair_coeff 1 2 wall -0.1' needs one fluid and one solid "
@@ -395,13 +395,15 @@ def test_stabilize_with_a_wall_matches_numpy(newton):
             assert energies[1] - energies[0] == pytest.approx(0.0, abs=1e-12 * abs(energies[0]))
 
 
-def test_wall_settings_survive_restart_and_data_file(tmp_path):
-    """write_restart / read_restart and write_data keep the solid types and eps_w: the
-    energy after reading equals the energy before."""
+@pytest.mark.parametrize("kind", ["solid", "solid mirror"])
+def test_wall_settings_survive_restart_and_data_file(tmp_path, kind):
+    """write_restart / read_restart and write_data keep the solid types (and the mirror
+    flag) and eps_w: the energy after reading equals the energy before, and the data
+    file written after reading names the same kind."""
     L = two_type_box()
     L.commands_string(
-        """
-        pair_coeff 3 3 solid
+        f"""
+        pair_coeff 3 3 {kind}
         pair_coeff 1 3 wall -0.4
         pair_coeff 2 3 wall 0.25
         set type 1 type/fraction 3 0.2 7
@@ -413,7 +415,7 @@ def test_wall_settings_survive_restart_and_data_file(tmp_path):
     L.command(f"write_data {tmp_path / 'w.data'} pair ij")
     L.close()
     text = (tmp_path / "w.data").read_text()
-    assert "3 3 solid" in text and "1 3 wall -0.4" in text and "2 3 wall 0.25" in text
+    assert f"3 3 {kind}\n" in text and "1 3 wall -0.4" in text and "2 3 wall 0.25" in text
     for how in ("restart", "data"):
         L = lammps.lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
         if how == "restart":
@@ -431,6 +433,8 @@ def test_wall_settings_survive_restart_and_data_file(tmp_path):
         L.command("comm_modify vel yes")
         L.command("run 0")
         assert L.get_thermo("pe") == pytest.approx(e0, rel=1e-12), how
+        L.command(f"write_data {tmp_path / 'again.data'} pair ij")
+        assert f"3 3 {kind}\n" in (tmp_path / "again.data").read_text(), how
         L.close()
 
 

@@ -49,6 +49,9 @@ def _scene_dict(**wall):
     ("thickness", -2.0, "'wall.thickness'"),
     ("solid_density", 0.0, "'wall.solid_density'"),
     ("pattern", "grooves", "'wall.pattern'"),    # unknown key (not yet)
+    ("model", "glass", "'wall.model'"),
+    ("range", -1.0, "'wall.range'"),
+    ("range", "2", "'wall.range'"),
 ])
 def test_bad_wall_values_are_one_line_errors_naming_the_key(key, value, needle):
     with pytest.raises(SceneError) as e:
@@ -86,24 +89,49 @@ def test_wall_takes_eps_w_or_contact_angle_not_both():
     from pyworkflow.config.plan import resolve
     from pyworkflow.path.setup import wall_plan
 
-    sc = S.from_dict(_scene_dict(contact_angle=None, eps_w=0.6757))
+    sc = S.from_dict(_scene_dict(contact_angle=None, eps_w=0.6757, model="solid"))
     plan = wall_plan(resolve(sc), sc)
     assert plan.wall_eps == 0.6757
     # the doc's map (rho_s = 2, pb = 0): eps_w = 0.676 -> 120 degrees
     assert plan.wall_angle == pytest.approx(120.0, abs=0.1)
+    # the mirror wall's map (range 2): eps_w = 0.51718 -> 135 degrees (MirrorWall)
+    sc = S.from_dict(_scene_dict(contact_angle=None, eps_w=0.51718))
+    assert wall_plan(resolve(sc), sc).wall_angle == pytest.approx(135.0, abs=0.01)
+
+
+def test_solid_model_keys_belong_to_the_solid_model():
+    for key, value in (("thickness", 2.0), ("solid_density", 2.2)):
+        with pytest.raises(SceneError, match=f"'wall.{key}'.*wall.model") as e:
+            S.from_dict(_scene_dict(**{key: value}))
+        assert "\n" not in str(e.value)
+        S.from_dict(_scene_dict(**{key: value}, model="solid"))  # accepted there
+    with pytest.raises(SceneError, match="'wall.range'"):
+        S.from_dict(_scene_dict(range=3.0, model="solid"))
 
 
 def test_wall_scene_loads_with_its_defaults():
     from pyworkflow.physics import walls
 
     sc = S.load(WALL2D)
-    assert sc.wall.normal == "y" and sc.wall.contact_angle == 90.0
-    assert walls.rows(sc) == 4  # ceil(1.8 / 0.5)
-    assert walls.thickness(sc) == 2.0 and walls.lammps_box(sc) == (20.0, 12.0)
-    assert walls.solid_density(sc) == 2.0  # 2 rho_v
+    assert sc.wall.normal == "y" and sc.wall.contact_angle == 90.0 and sc.wall.model == "mirror"
+    assert walls.rows(sc) == 8  # the images of 2 x ceil(1.8 / 0.5) rows
+    assert walls.thickness(sc) == 4.0 and walls.lammps_box(sc) == (20.0, 14.0)
     xs = walls.solid_positions(sc)
-    assert xs.shape == (160, 2) and xs[:, 1].min() == pytest.approx(10.25)
-    assert xs[:, 1].max() == pytest.approx(11.75)
+    assert xs.shape == (320, 2) and xs[:, 1].min() == pytest.approx(10.25)
+    assert xs[:, 1].max() == pytest.approx(13.75)
+    # each image is its partner reflected across y = 10 (rows 10.25..11.75) or y = 0
+    # (rows 12.25..13.75 = -1.75..-0.25 across the periodic boundary)
+    from pyworkflow.physics.lattice import positions
+
+    x = positions(sc.box, 0.5)
+    p = walls.mirror_partners(sc)
+    img = np.where(xs[:, 1] < 12.0, 20.0 - xs[:, 1], 14.0 - xs[:, 1])
+    np.testing.assert_allclose(x[p, 1], img, atol=1e-12)
+    np.testing.assert_allclose(x[p, 0], xs[:, 0], atol=1e-12)
+    solid = S.from_dict(_scene_dict(model="solid"))
+    assert walls.rows(solid) == 4  # ceil(1.8 / 0.5)
+    assert walls.thickness(solid) == 2.0 and walls.lammps_box(solid) == (20.0, 12.0)
+    assert walls.solid_density(solid) == 2.0  # 2 rho_v
     # scenes without [wall] are unchanged
     assert S.load(ROOT / "inputs" / "scenes" / "droplet-2d-small.toml").wall is None
 
@@ -114,9 +142,9 @@ def test_check_prints_the_wall():
     assert r.returncode == 0, r.stderr
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith("wall:")]
     assert len(lines) == 2
-    assert "4 rows" in lines[0] and "160 atoms of type 2" in lines[0]
+    assert "8 rows of mirror images" in lines[0] and "320 atoms of type 2" in lines[0]
     assert "eps_w = " in lines[1] and "90.0000 degrees" in lines[1]
-    # eps_w of the neutral wall at pb = 0, rho_s <= 2 rho_v: 0 (DESIGN §7; doc)
+    # eps_w of the neutral wall: 0 (the mirror wall: exactly; README "Walls")
     eps = float(lines[1].split("eps_w = ")[1].split()[0])
     assert abs(eps) < 1e-5
 
@@ -167,7 +195,7 @@ def test_wall_engine_gives_the_fluid_forces_of_fluid_and_solid(engine):
     from pyworkflow.fixedpos.remap import Geometry
 
     eps = -0.3  # a wetting wall, so the wall term is tested (not the scene's eps_w ~ 0)
-    sc0 = S.load(WALL2D)
+    sc0 = S.from_dict(_scene_dict(model="solid"))
     sc0.path.engine = engine
     sc = resolve(sc0).apply(sc0)
     g = Geometry.from_scene(sc)
@@ -258,13 +286,39 @@ def test_report_draws_the_wall_path(wall_path, tmp_path):
     assert len(files) == 3 and all(Path(f).stat().st_size > 10_000 for f in files)
 
 
-@pytest.mark.parametrize("argv", [["dynamics", str(WALL2D), "-o", "DIR"], ["continuum", str(WALL2D)],
-                                  ["refine", str(WALL2D)]])
-def test_commands_without_walls_refuse_a_wall_scene(argv, tmp_path):
-    """Commands that would ignore the wall say so in one line, exit 1, and make nothing."""
-    argv = [str(tmp_path / "d") if a == "DIR" else a for a in argv]
+@pytest.mark.parametrize("argv,needle", [
+    (["dynamics", str(WALL2D), "-o", "DIR"], "error: 'wall'"),
+    (["continuum", "SOLID"], "error: 'wall.model'"),   # the mirror wall only
+    (["refine", "SOLID"], "error: 'wall.model'"),
+])
+def test_commands_without_walls_refuse_a_wall_scene(argv, needle, tmp_path):
+    """Commands that would ignore the wall (or its model) say so in one line, exit 1, and
+    make nothing."""
+    work = tmp_path / "work"
+    work.mkdir()
+    solid = tmp_path / "solid.toml"
+    solid.write_text(WALL2D.read_text().replace("[wall]\n", "[wall]\nmodel = \"solid\"\n"))
+    argv = [str(work / "d") if a == "DIR" else str(solid) if a == "SOLID" else a for a in argv]
     r = subprocess.run([sys.executable, "-m", "pyworkflow", *argv], capture_output=True, text=True,
-                       cwd=tmp_path, timeout=120, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+                       cwd=work, timeout=120, env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 1, r.stderr
-    assert r.stderr.startswith("error: 'wall'") and r.stderr.count("\n") == 1
-    assert list(tmp_path.iterdir()) == []
+    assert r.stderr.startswith(needle) and r.stderr.count("\n") == 1
+    assert list(work.iterdir()) == []
+
+
+def test_continuum_of_a_neutral_mirror_wall_is_half_the_doubled_box(tmp_path):
+    """``continuum`` on wall-2d: the even fields of the doubled box with its two mirror
+    planes; at 90 degrees (eps_w = 0) the wall barrier is exactly half the homogeneous
+    barrier of the doubled periodic box (1e-10: Newton's tolerance), the saddle has index
+    1 in the even subspace and the droplet is a minimum there."""
+    import json
+
+    out = tmp_path / "c.json"
+    r = subprocess.run([sys.executable, "-m", "pyworkflow", "continuum", str(WALL2D), "-o", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    assert d["ratio"] == pytest.approx(0.5, abs=1e-10) and d["cnt_factor"] == pytest.approx(0.5)
+    assert d["saddle_index"] == 1 and d["droplet_index"] == 0
+    assert d["barrier"] == pytest.approx(0.5 * d["homogeneous_barrier"], rel=1e-10)
+    assert "ratio 0.5" in r.stdout and d["wall"]["model"] == "mirror"

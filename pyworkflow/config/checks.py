@@ -163,8 +163,9 @@ def _check_shear(sh):
 
 def _check_wall(s):
     """The [wall] table (pyworkflow.physics.walls): a normal axis of the scene, an angle
-    strictly between 0 and 180 degrees, a slab of whole rows reaching the cutoff, a
-    positive solid density; walls need the square lattice and no [shear] table yet."""
+    strictly between 0 and 180 degrees, the model "mirror" or "solid" (a slab of whole
+    rows reaching the cutoff and a positive solid density: the "solid" model's keys);
+    walls need the square lattice and no [shear] table yet."""
     w, p = s.wall, s.particles
     axes = ("x", "y", "z")[: s.dimension]
     _choice(w.normal, "wall.normal", axes)
@@ -178,6 +179,18 @@ def _check_wall(s):
     if w.contact_angle is not None and not 0.0 < w.contact_angle < 180.0:
         raise SceneError(f"'wall.contact_angle' = {w.contact_angle!r} must lie strictly between 0 "
                          f"and 180 degrees (90: a neutral wall)")
+    _choice(w.model, "wall.model", ("mirror", "solid"))
+    _auto_or_num(w.range, "wall.range", positive=True)
+    if w.model == "solid" and w.range != "auto":
+        raise SceneError(f"'wall.range' = {_r(w.range)} belongs to wall.model = \"mirror\" (the "
+                         f"solid wall wets through its pair term, of the kernel's range)")
+    if w.model == "mirror":
+        for key in ("thickness", "solid_density"):
+            if getattr(w, key) != "auto":
+                raise SceneError(f"'wall.{key}' = {_r(getattr(w, key))} belongs to wall.model = "
+                                 f"\"solid\"; the mirror wall's atoms are the fluid's mirror "
+                                 f"images (no density or thickness of their own): remove the key "
+                                 f"or set wall.model = \"solid\"")
     if w.thickness != "auto":
         _auto_or_num(w.thickness, "wall.thickness", positive=True)
         k = w.thickness / p.spacing if isinstance(p.spacing, (int, float)) else 0

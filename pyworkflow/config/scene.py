@@ -4,7 +4,7 @@ Contract (DESIGN.md §6): ``name``, ``dimension``, ``box``; ``[fluid]`` with ``m
 ``A``, ``rho_v``, ``rho_l``, ``kappa``, ``rho_mean``, ``eta``, ``kT``; ``[particles]``
 with ``spacing``, ``sigma``, optional ``cutoff``, ``lattice``; ``[path]`` with
 ``images`` and the method's own keys; optional ``[shear]`` with ``c``, ``nx``, ``eps1``,
-``eps2``; optional ``[wall]`` with ``normal``, ``contact_angle``, ``thickness``,
+``eps2``; optional ``[wall]`` with ``normal``, ``contact_angle``, ``model``, ``range``, ``thickness``,
 ``solid_density``.  Every key not listed as required has a default.  Unknown keys and impossible
 values raise :class:`SceneError` naming the key (``fluid.rho_v``...).
 
@@ -214,15 +214,22 @@ class Wall:
     and at the box length on axis ``normal`` ("x", "y", "z"; that axis is not periodic
     for the fluid, ``box`` is the fluid's domain), ``contact_angle`` in degrees (0, 180)
     (90: neutral), mapped to the pair style's eps_w by the continuum's Young relation;
-    ``thickness`` of the solid (length, a whole number of spacings >= the cutoff; "auto":
-    ceil(cutoff / spacing) rows); ``solid_density`` rho_s (mass/length^d; "auto": 2 rho_v);
     ``eps_w`` (energy length^d / mass^2) sets the style's parameter directly instead of
-    ``contact_angle`` (exactly one of the two; ``check`` prints the continuum's angle)."""
+    ``contact_angle`` (exactly one of the two; ``check`` prints the continuum's angle).
+    ``model``: "mirror" (default: the wall atoms are the mirror images of the fluid's
+    atoms across the wall, with their masses; a neutral wall is then exactly a mirror
+    plane; wetting by a potential of ``range`` l, a length, "auto": two interface widths)
+    or "solid" (frozen atoms of fixed density ``solid_density`` rho_s,
+    mass/length^d, "auto": 2 rho_v, in a slab of ``thickness``: a length, a whole number
+    of spacings >= the cutoff, "auto": ceil(cutoff / spacing) rows; both keys of the
+    "solid" model only)."""
 
     normal: str
     contact_angle: float | None = None
     eps_w: float | None = None  # the pair style's wetting knob set directly (instead of
     # contact_angle: exactly one of the two)
+    model: str = "mirror"
+    range: float | str = "auto"  # the mirror wall's wetting range (length; "auto": 2 widths)
     thickness: float | str = "auto"
     solid_density: float | str = "auto"
 

@@ -164,20 +164,26 @@ class Grid:
 
 class Functional:
     """F_N(rho) of the pseudo-spectral grid for a free-energy ``model``
-    (:mod:`pyworkflow.physics.models`) and gradient coefficient ``kappa``."""
+    (:mod:`pyworkflow.physics.models`) and gradient coefficient ``kappa``; ``potential``
+    (grid shape, energy/mass, optional): an external field V adding int rho V (the mirror
+    wall's wetting potential, :func:`pyworkflow.continuum.wall.wall_reference`)."""
 
-    def __init__(self, model, kappa: float, grid: Grid):
+    def __init__(self, model, kappa: float, grid: Grid, potential=None):
         self.model, self.kappa, self.grid = model, float(kappa), grid
+        self.V = None if potential is None else np.asarray(potential, dtype=float)
 
     def energy(self, rho):
         """F_N (energy); rho of shape ``grid.shape`` or (K, *shape) -> float or (K,)."""
         g = self.grid
         e = self.model.f(rho) - 0.5 * self.kappa * rho * g.laplacian(rho)
+        if self.V is not None:
+            e = e + rho * self.V
         return g.integrate(e)
 
     def mu(self, rho):
-        """Functional derivative f'(rho) - kappa Lap rho (energy/mass)."""
-        return self.model.df(rho) - self.kappa * self.grid.laplacian(rho)
+        """Functional derivative f'(rho) - kappa Lap rho (+ V) (energy/mass)."""
+        m = self.model.df(rho) - self.kappa * self.grid.laplacian(rho)
+        return m if self.V is None else m + self.V
 
     def gradient(self, rho):
         """dF_N/drho_x = dV mu_x (energy/density)."""
@@ -215,10 +221,16 @@ class StringResult:
 
 
 class Solver:
-    """Critical points of F_N at mean density ``rho_mean``."""
+    """Critical points of F_N at mean density ``rho_mean``.  ``potential``: an external
+    field (:class:`Functional`); ``mirror_axis``: the fields are even in that axis
+    (rho(-y) = rho(y) on the periodic grid, so also about y = L/2: two mirror planes, the
+    walls of :func:`pyworkflow.continuum.wall.wall_reference`); every state is kept in
+    the even subspace, that axis has no translation mode, and the Hessian index counts
+    the even modes only."""
 
-    def __init__(self, model, kappa, grid: Grid, rho_mean: float):
-        self.F = Functional(model, kappa, grid)
+    def __init__(self, model, kappa, grid: Grid, rho_mean: float, potential=None, mirror_axis=None):
+        self.F = Functional(model, kappa, grid, potential)
+        self.mirror_axis = mirror_axis
         self.model, self.kappa, self.grid = model, float(kappa), grid
         self.rho_mean = float(rho_mean)
         rv, rl = model.binodal()
@@ -233,7 +245,15 @@ class Solver:
         return np.full(self.grid.shape, self.rho_mean)
 
     def project_mass(self, rho):
-        return rho - self.grid.mean(rho) + self.rho_mean
+        return self.even(rho - self.grid.mean(rho) + self.rho_mean)
+
+    def even(self, u):
+        """The even part of grid values in ``mirror_axis`` (u itself without one):
+        (u(y) + u(-y)) / 2, index j -> -j mod n on the grid's last axes."""
+        if self.mirror_axis is None:
+            return u
+        ax = u.ndim - self.grid.dim + self.mirror_axis
+        return 0.5 * (u + np.roll(np.flip(u, axis=ax), 1, axis=ax))
 
     def tanh_droplet(self, radius, centre=None):
         """A tanh droplet of ``radius`` (liquid rho_l in vapor rho_v, interface
@@ -262,11 +282,13 @@ class Solver:
         mode of f' dropped.  ``extra``: an explicit additional force (climbing)."""
         g = self.grid
         force = self.model.df(rho)
+        if self.F.V is not None:
+            force = force + self.F.V
         if extra is not None:
             force = force - extra
         force = force - g.mean(force)  # mass conservation: no k = 0 part
         R = g.fft(rho + dt * (self.S * rho - force))
-        return g.ifft(R / (1.0 + dt * (self.S + self.kappa * g.k2)))
+        return self.even(g.ifft(R / (1.0 + dt * (self.S + self.kappa * g.k2))))
 
     def flow(self, rho, dt=None, tol=1e-6, max_iter=20000):
         """Relax by the semi-implicit flow until max|mu - mean mu| <= tol * scale
@@ -290,7 +312,9 @@ class Solver:
         """Orthonormal (Euclidean on the grid) basis of d rho / dx_a, a = 1..d,
         (d, size); the constant mode is not included (they have zero mean)."""
         out = []
-        for t in self.grid.gradient(rho):
+        for a, t in enumerate(self.grid.gradient(rho)):
+            if a == self.mirror_axis:  # the walls fix the position along their normal
+                continue
             t = t.ravel().copy()
             for q in out:
                 t -= q * (q @ t)
@@ -341,7 +365,7 @@ class Solver:
             if len(T):
                 b -= T.T @ (T @ b)
             dx, _ = sla.gmres(A, b, rtol=krylov_tol, atol=0.0, restart=60, maxiter=20, M=M)
-            dx = dx.reshape(shape)
+            dx = self.even(dx.reshape(shape))
             dx -= g.mean(dx)
             lam = 1.0
             for _ in range(30):
@@ -447,18 +471,22 @@ class Solver:
         Q = np.array(Q)
         big = 10.0
 
+        def ev(v):
+            return self.even(np.reshape(v, shape)).ravel()
+
         def proj(v, Q):
             return v - Q.T @ (Q @ v)
 
         def bvec(y):
             y = np.ravel(y)
-            z = Tinv(H(Tinv(proj(y, Q)))).ravel()
-            return proj(z, Q) + big * (Q.T @ (Q @ y))
+            ye = ev(y)
+            z = Tinv(H(Tinv(proj(ye, Q)))).ravel()
+            return ev(proj(z, Q)) + big * (Q.T @ (Q @ y)) + big * (y - ye)
 
         kk = min(k, n - len(Q) - 2)
         Bop = sla.LinearOperator((n, n), matvec=bvec, dtype=float)
         rng = np.random.default_rng(0)
-        vals, vecs = sla.eigsh(Bop, k=kk, which="SA", v0=rng.standard_normal(n), tol=1e-10,
+        vals, vecs = sla.eigsh(Bop, k=kk, which="SA", v0=ev(rng.standard_normal(n)), tol=1e-10,
                                maxiter=20 * n)
         order = np.argsort(vals)
         vals, vecs = vals[order], vecs[:, order]
@@ -470,10 +498,11 @@ class Solver:
 
         def hvec(v):
             v = np.ravel(v)
-            return proj(H(proj(v, Qh)).ravel(), Qh) + shift * (Qh.T @ (Qh @ v))
+            ve = ev(v)
+            return ev(proj(H(proj(ve, Qh)).ravel(), Qh)) + shift * (Qh.T @ (Qh @ v)) + shift * (v - ve)
 
         Hop = sla.LinearOperator((n, n), matvec=hvec, dtype=float)
-        v0 = proj(Tinv(vecs[:, 0]).ravel(), Qh)
+        v0 = ev(proj(Tinv(vecs[:, 0]).ravel(), Qh))
         try:
             hv = sla.eigsh(Hop, k=kk, which="SA", v0=v0, tol=1e-9, maxiter=50 * n,
                            return_eigenvectors=False)
@@ -599,6 +628,7 @@ class Reference:
     radius_saddle: float
     radius_droplet: float
     wall_time: float
+    rho_uniform: np.ndarray | None = None  # endpoint A (the relaxed vapor with a potential)
 
     def summary(self) -> dict:
         g = self.grid
@@ -642,25 +672,38 @@ def require_memory(scene, points_per_width=4.0, images=16):
 
 
 def solve(model, kappa, box, rho_mean, shape, images=16, droplet_radius=None, string_tol=1e-4,
-          newton_tol=1e-10, hessian=True) -> Reference:
+          newton_tol=1e-10, hessian=True, potential=None, mirror_axis=None,
+          droplet=None) -> Reference:
     """Uniform state, droplet minimum and critical nucleus on the grid ``shape``.  A
     result that cannot be the nucleation saddle (a barrier <= 0, or a Hessian index
-    other than 1 when ``hessian``) raises ContinuumError."""
+    other than 1 when ``hessian``) raises ContinuumError.  ``potential``,
+    ``mirror_axis``: :class:`Solver`'s (``potential`` a function of the grid's point
+    arrays); ``droplet``: the initial droplet as a function of the solver (default a
+    tanh droplet of ``droplet_radius`` or the mass-balance radius at the box centre).
+    With a potential the uniform state is relaxed too (endpoint A)."""
     if int(images) < MIN_IMAGES:
         raise UserError(f"the continuum string needs images >= {MIN_IMAGES}, got {images}")
     t0 = time.perf_counter()
     g = Grid(box, shape)
-    sol = Solver(model, kappa, g, rho_mean)
+    V = None if potential is None else potential(g.points())
+    sol = Solver(model, kappa, g, rho_mean, potential=V, mirror_axis=mirror_axis)
     rho_a = sol.uniform()
+    if V is not None:
+        na = sol.newton(sol.flow(rho_a, tol=1e-4, max_iter=5000)[0], tol=newton_tol)
+        if not na.converged:
+            raise ContinuumError(f"the vapor endpoint did not converge (residual {na.residual:.2e}); "
+                                 f"raise --points-per-width")
+        rho_a = na.rho
     R0 = sol.mass_balance_radius() if droplet_radius is None else droplet_radius
-    rho_b, _ = sol.flow(sol.tanh_droplet(R0), tol=1e-4, max_iter=5000)
+    start = sol.tanh_droplet(R0) if droplet is None else sol.project_mass(droplet(sol))
+    rho_b, _ = sol.flow(start, tol=1e-4, max_iter=5000)
     nb = sol.newton(rho_b, tol=newton_tol)
     if not nb.converged:
         raise ContinuumError(f"the droplet minimum did not converge (residual {nb.residual:.2e}); "
                              f"raise --points-per-width")
     rho_b = nb.rho
     rv, rl = model.binodal()
-    if float(rho_b.max() - rho_b.min()) < 0.5 * (rl - rv):
+    if float(rho_b.max() - rho_a.max()) < 0.5 * (rl - rv):
         raise NoDroplet(f"'fluid.rho_mean' = {rho_mean!r}: the droplet dissolves in the continuum "
                         f"(no droplet minimum in this box at this mean density): raise "
                         f"fluid.rho_mean or enlarge the box")
@@ -683,7 +726,7 @@ def solve(model, kappa, box, rho_mean, shape, images=16, droplet_radius=None, st
     lam = float(np.mean(sol.F.mu(ns.rho)))
     return Reference(g, Fa, Fb, Fs, Fs - Fa, rho_b, ns.rho, st, nb, ns, idx_s, idx_b, lam,
                      sol.equivalent_radius(ns.rho), sol.equivalent_radius(rho_b),
-                     time.perf_counter() - t0)
+                     time.perf_counter() - t0, rho_a)
 
 
 def reference(scene, points_per_width=4.0, check_points_per_width=None, images=16) -> dict:
@@ -715,3 +758,15 @@ def reference(scene, points_per_width=4.0, check_points_per_width=None, images=1
     out["wall_time_total"] = time.perf_counter() - t0
     out["units"] = "lj (energy, length)"
     return out
+
+
+def scene_reference(scene, points_per_width=4.0, check_points_per_width=None, images=16) -> dict:
+    """:func:`reference` of a periodic scene, :func:`pyworkflow.continuum.wall.wall_reference`
+    of a scene with (mirror) walls."""
+    if getattr(scene, "wall", None) is not None:
+        from pyworkflow.continuum.wall import wall_reference
+
+        return wall_reference(scene, points_per_width=points_per_width, images=images,
+                              check_points_per_width=check_points_per_width)
+    return reference(scene, points_per_width=points_per_width,
+                     check_points_per_width=check_points_per_width, images=images)

@@ -43,6 +43,7 @@ with a backtracking line search.  chi is a Gauss-Legendre quadrature of the kern
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -331,6 +332,58 @@ class PlanarWall:
         return float(brentq(fun, a, b, xtol=xtol, rtol=1e-13))
 
 
+class MirrorWall(PlanarWall):
+    """The 1D continuum of the mirror wall (``wall.model = "mirror"``,
+    :mod:`pyworkflow.physics.walls`): the wall atoms are the fluid's mirror images with
+    their partners' masses, so a fluid atom's density and gradient sums are those of the
+    fluid continued evenly across the wall, and the wall adds the wetting potential
+    sum_i m_i phi(x_i), phi = eps_w v(x / l) (:func:`pyworkflow.physics.walls.profile`,
+    range l).  Continuum (the project's functional, pyworkflow.continuum.solver):
+
+        F[rho] = int_{x>0} f(rho) + (kappa/2) rho'^2 + eps_w v(x / l) rho dx
+
+    with the natural boundary condition rho'(0) = 0: the mirror's.  At eps_w = 0 the bulk
+    phases are exact profiles, gamma_sv = gamma_sl = 0 and the angle is 90 degrees for
+    every fluid and kernel; eps_w > 0 repels the fluid (drying), eps_w < 0 wets, and
+    d(gamma_sv - gamma_sl)/d eps_w = int v (rho_sv - rho_sl) dx < 0 (Hellmann-Feynman).
+    The kernel does not enter (l is resolved by the lattice, so the particles converge to
+    this under refinement); the background pressure cancels (the fluid fills the box up
+    to the wall).  Same grid, minimizer and Young map as :class:`PlanarWall`."""
+
+    def __init__(self, model, kappa, kernel: Kernel, pb=0.0, length=None, h=None, range_=1.0):
+        self.range = float(range_)
+        if not self.range > 0:
+            raise ValueError(f"wall range = {range_!r} must be > 0")
+        super().__init__(model, kappa, kernel, 1.0, pb=pb, length=length, h=h)
+        self.length = max(self.length, 12.0 * model.width(kappa) + self.range)
+        self.rho_s = None
+
+    def _grid(self, wall):
+        x, xm, h, _, _ = super()._grid(False)
+        v = self.wall_field(xm) if wall else np.zeros_like(xm)
+        return x, xm, h, v, None
+
+    def _terms(self, rho, h, v, _unused, eps):
+        f = self.model
+        rm = 0.5 * (rho[1:] + rho[:-1])
+        dr = (rho[1:] - rho[:-1]) / h
+        mu, p = self.coex["mu"], self.coex["p"] - self.pb  # f - P0 and p + P0 cancel
+        e = f.f(rm) + 0.5 * self.kappa * dr * dr + eps * v * rm - mu * rm + p
+        E = h * float(np.sum(e))
+        de_dr = f.df(rm) + eps * v - mu
+        de_ddr = self.kappa * dr
+        g = np.zeros_like(rho)
+        g[:-1] += h * (0.5 * de_dr - de_ddr / h)
+        g[1:] += h * (0.5 * de_dr + de_ddr / h)
+        return E, g
+
+    def wall_field(self, x):
+        """v(x / l): the wetting potential per unit eps_w at distance x from the wall."""
+        from pyworkflow.physics.walls import profile
+
+        return profile(np.asarray(x, dtype=float) / self.range)[0]
+
+
 # -- a scene's wall ([wall] table, pyworkflow.physics.walls) -------------------------------
 _CACHE: dict = {}
 
@@ -341,8 +394,24 @@ def planar_wall(scene):
     from pyworkflow.physics import walls
 
     fl = scene.fluid
+    if walls.is_mirror(scene):
+        return MirrorWall(fl.free_energy, fl.kappa, Kernel.from_scene(scene),
+                          pb=p_background_of(fl)[0], range_=walls.field_range(scene))
     return PlanarWall(fl.free_energy, fl.kappa, Kernel.from_scene(scene), walls.solid_density(scene),
                       pb=p_background_of(fl)[0])
+
+
+def _key(scene) -> tuple:
+    """What the wall's Young map depends on: fluid, kernel, model (and rho_s), pb."""
+    from pyworkflow.config.plan import p_background_of
+    from pyworkflow.physics import walls
+
+    fl, pa = scene.fluid, scene.particles
+    if walls.is_mirror(scene):  # the kernel does not enter the mirror wall's map
+        return (fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa, "mirror",
+                walls.field_range(scene))
+    return (fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa, scene.dimension,
+            pa.sigma, pa.rc, pa.kernel, "solid", walls.solid_density(scene), p_background_of(fl)[0])
 
 
 def wetting(scene) -> tuple:
@@ -350,21 +419,13 @@ def wetting(scene) -> tuple:
     and theta (degrees) the Young angle the continuum realizes at that eps_w (the map's
     round-trip; the particles realize a few degrees more, README "Walls").  Cached per
     fluid, kernel, rho_s, pb and angle (about 2 s per new entry)."""
-    from pyworkflow.config.plan import p_background_of
-    from pyworkflow.physics import walls
-
-    fl, pa = scene.fluid, scene.particles
     if scene.wall.eps_w is not None:  # set in the scene: the continuum's angle at it
-        key = ("eps", fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa,
-               scene.dimension, pa.sigma, pa.rc, pa.kernel, walls.solid_density(scene),
-               p_background_of(fl)[0], float(scene.wall.eps_w))
+        key = ("eps",) + _key(scene) + (float(scene.wall.eps_w),)
         if key not in _CACHE:
             _CACHE[key] = (float(scene.wall.eps_w),
                            float(planar_wall(scene).contact_angle(scene.wall.eps_w)))
         return _CACHE[key]
-    key = (fl.model, tuple(sorted(fl.free_energy.params.items())), fl.kappa, scene.dimension,
-           pa.sigma, pa.rc, pa.kernel, walls.solid_density(scene), p_background_of(fl)[0],
-           float(scene.wall.contact_angle))
+    key = _key(scene) + (float(scene.wall.contact_angle),)
     if key not in _CACHE:
         pw = planar_wall(scene)
         try:
@@ -396,7 +457,7 @@ def supersaturated_wall(scene):
     s_hi = float(model.spinodal()[1])
     rl = float(brentq(lambda r: float(model.df(r)) - mu, s_hi, 3.0 * float(fl.rho_l)))
 
-    class AtMu(PlanarWall):
+    class AtMu(type(base)):
         def bulk(self, phase):
             rb = {"vapor": rv, "liquid": rl}[phase]
             # the excess over the phase's own bulk grand potential -p_b (the two bulk
@@ -404,7 +465,132 @@ def supersaturated_wall(scene):
             self.coex = {"mu": mu, "p": rb * mu - float(model.f(rb)) + base.pb}
             return rb
 
-    w = AtMu(base.model, base.kappa, base.kernel, base.rho_s, pb=base.pb)
+    w = (AtMu(base.model, base.kappa, base.kernel, pb=base.pb, range_=base.range)
+         if isinstance(base, MirrorWall)
+         else AtMu(base.model, base.kappa, base.kernel, base.rho_s, pb=base.pb))
     w._glv = base.gamma_lv()
     w.coex = {"mu": mu, "p": p + base.pb}
     return w
+
+
+# -- the continuum reference with mirror walls (python -m pyworkflow continuum) ------------
+
+def cnt_factor(theta_deg: float, dim: int) -> float:
+    """Classical nucleation on a flat wall, large-nucleus limit: the heterogeneous barrier
+    over the homogeneous one, f = (theta - sin theta cos theta)/pi in 2D and
+    (2 + cos theta)(1 - cos theta)^2/4 in 3D."""
+    th = math.radians(float(theta_deg))
+    c = math.cos(th)
+    return (th - math.sin(th) * c) / math.pi if dim == 2 else (2 + c) * (1 - c) ** 2 / 4
+
+
+def wall_reference(scene, points_per_width=4.0, images=16, check_points_per_width=None) -> dict:
+    """The continuum reference of a mirror-wall scene (``wall.model = "mirror"``): the
+    project's functional on the fluid's box between the walls, with the natural (mirror)
+    boundary condition and the wetting potential int rho phi of the particles
+    (:func:`pyworkflow.physics.walls.wall_field`), solved as the even fields of the
+    periodic box doubled along the normal (pseudo-spectral, :func:`pyworkflow.continuum.solver.solve`
+    with ``mirror_axis``): the walls at 0 and L are its two mirror planes, and every energy
+    of the wall box is half of the doubled box's.  Endpoint A is the relaxed vapor between
+    the walls, B the relaxed sessile droplet (a cap of the scene's contact angle on the lower
+    wall, continued as a lens across it), the saddle by the climbing string and Newton-Krylov
+    in the even subspace.  Also: the homogeneous barrier of the doubled periodic box without
+    walls (the mirror picture, :func:`pyworkflow.physics.walls.mirrored`), their ratio, which
+    is 1/2 for a neutral wall, and classical nucleation's f(theta) (:func:`cnt_factor`) at
+    the continuum's angle.  JSON-ready dict; energies in lj units."""
+    from dataclasses import replace as _replace
+
+    from pyworkflow.continuum import solver as CS
+    from pyworkflow.physics import walls
+    from pyworkflow.physics.shapes import mass_balance_radius
+
+    if not walls.is_mirror(scene):
+        from pyworkflow.errors import SceneError
+
+        raise SceneError("'wall.model' = \"solid\": the continuum reference handles the mirror wall "
+                         "only (its functional is the project's with a boundary potential)")
+    t0 = time.perf_counter()
+    fl = scene.fluid
+    model, kappa = fl.free_energy, fl.kappa
+    w = model.width(kappa)
+    a = walls.axis(scene)
+    L = scene.box[a]
+    box2 = list(scene.box)
+    box2[a] = 2 * L
+    eps, theta = wetting(scene)
+    l = walls.field_range(scene)
+
+    def potential(X):
+        y = np.mod(X[a], 2 * L)
+        d0 = np.minimum(y, 2 * L - y)  # distance to the wall at 0 (= 2L)
+        d1 = np.abs(y - L)             # to the wall at L
+        return eps * (walls.profile(d0 / l)[0] + walls.profile(d1 / l)[0])
+
+    Rm = mass_balance_radius(fl.rho_mean, fl.rho_v, fl.rho_l, 2 * scene.volume, scene.dimension)
+    R = walls.cap_radius(_replace(scene, wall=_replace(scene.wall, contact_angle=theta, eps_w=None)), Rm)
+    c = -R * math.cos(math.radians(theta))
+
+    def lens(sol):
+        rv, rl = model.binodal()
+        X = sol.grid.points()
+        r2 = 0.0
+        for ax in range(sol.grid.dim):
+            if ax == a:
+                dy = np.mod(X[ax] + L, 2 * L) - L  # signed distance from the wall at 0
+                dd = np.abs(dy) - c                # the cap's circle and its mirror image
+            else:
+                dd = X[ax] - 0.5 * scene.box[ax]
+            r2 = r2 + dd * dd
+        return 0.5 * (rl + rv) - 0.5 * (rl - rv) * np.tanh((np.sqrt(r2) - R) / w)
+
+    def run(ppw, hessian=True):
+        shape = CS.grid_for(box2, w, ppw)
+        if shape[a] % 2:
+            raise ValueError("the doubled box's grid must be even along the normal")
+        wall = CS.solve(model, kappa, box2, fl.rho_mean, shape, images=images, hessian=hessian,
+                        potential=potential, mirror_axis=a, droplet=lens)
+        homo = CS.solve(model, kappa, box2, fl.rho_mean, shape, images=images, hessian=hessian)
+        return shape, wall, homo
+
+    shape, ref, homo = run(points_per_width)
+    half = ref.summary()
+    for k in ("F_uniform", "F_droplet", "F_saddle", "barrier", "droplet_depth", "reverse_barrier"):
+        half[k] = 0.5 * half[k]
+    half["grid"]["box"] = list(box2)
+    out = dict(scene=scene.name, model=model.name, parameters=model.params, kappa=kappa,
+               rho_mean=fl.rho_mean, box=list(scene.box), dimension=scene.dimension, width=w,
+               tension=model.tension(kappa),
+               wall=dict(normal=scene.wall.normal, eps_w=eps, contact_angle=theta, range=l,
+                         model="mirror", doubled_box=list(box2)))
+    out.update(half)
+    # the vapor's wall tension at its own chemical potential: the excess grand potential of
+    # A per unit wall area, (F_A - mu_A M + p_b V) / (2 X^(d-1)) over the two walls, with
+    # mu_A = mean(mu) and the bulk density at the mid-plane between the walls
+    rho_a = ref.rho_uniform
+    from pyworkflow.continuum.solver import Functional
+
+    Fn = Functional(model, kappa, ref.grid, potential(ref.grid.points()))
+    mu_a = float(np.mean(Fn.mu(rho_a)))
+    mid = [slice(None)] * scene.dimension
+    mid[a] = ref.grid.shape[a] // 4  # y = L/2
+    rho_b = float(np.mean(rho_a[tuple(mid)]))
+    p_b = rho_b * mu_a - float(model.f(rho_b))
+    area = scene.volume / L
+    mass = 0.5 * float(ref.grid.integrate(rho_a))
+    out["vapor"] = dict(mu=mu_a, rho_bulk=rho_b, p_bulk=p_b,
+                        gamma_sv=(0.5 * ref.F_uniform - mu_a * mass + p_b * scene.volume) / (2 * area))
+    out["homogeneous_barrier"] = homo.barrier
+    out["ratio"] = out["barrier"] / homo.barrier
+    out["cnt_factor"] = cnt_factor(theta, scene.dimension)
+    cpw = 0.75 * points_per_width if check_points_per_width is None else check_points_per_width
+    if cpw:
+        shape2 = CS.grid_for(box2, w, cpw)
+        if shape2 != shape:
+            _, r2, h2 = run(cpw, hessian=False)
+            out["check_grid"] = list(shape2)
+            out["barrier_check"] = 0.5 * r2.barrier
+            out["grid_error"] = abs(0.5 * r2.barrier - out["barrier"])
+            out["ratio_check"] = 0.5 * r2.barrier / h2.barrier
+    out["wall_time_total"] = time.perf_counter() - t0
+    out["units"] = "lj (energy, length)"
+    return out

@@ -85,15 +85,62 @@ class Solid:
     """Frozen wall atoms of an engine (a scene's ``[wall]``, :mod:`pyworkflow.physics.walls`):
     ``positions`` (Ns, d), ``masses`` (Ns,), their LAMMPS ``type``, the ``coeffs``
     (``pair_coeff 2 2 solid``, ``pair_coeff 1 2 wall eps_w``) and the LAMMPS ``box`` that
-    holds fluid and solid.  They follow the fluid's N atoms (IDs N+1 ...), keep their
-    masses and zero velocities, and are in no array the engine returns: every result is
-    the fluid's (N rows), the path's state is the fluid's masses and momenta alone."""
+    holds fluid and solid.  They follow the fluid's N atoms (IDs N+1 ...), have zero
+    velocities, and are in no array the engine returns: every result is the fluid's
+    (N rows), the path's state is the fluid's masses and momenta alone.
+
+    ``partner`` (Ns,) (the mirror model, :func:`pyworkflow.physics.walls.mirror_partners`):
+    wall atom s is the mirror image of fluid atom partner[s] across the plane normal to
+    ``axis``.  Each evaluation gives it that atom's mass, and the results are those of
+    F_h as a function of the fluid's masses and positions with the images slaved to them:
+    mu_i += mu_s and F^C_i += R F^C_s (R the reflection) over the images s of i, and the
+    wall's wetting potential ``phi`` (:meth:`add_field`).  None: frozen atoms with their
+    own ``masses`` (wetting by the pair term eps_w m_i m_s W)."""
 
     positions: np.ndarray
     masses: np.ndarray
     type: int
     coeffs: tuple
     box: tuple
+    partner: np.ndarray | None = None
+    axis: int = 0
+    phi: np.ndarray | None = None       # (N,) the mirror wall's wetting potential per unit mass
+    grad_phi: np.ndarray | None = None  # (N, d) its gradient at the fluid's atoms
+
+    def add_field(self, M, free_energy, mu, fc):
+        """The wetting potential of the mirror wall (:func:`pyworkflow.physics.walls.wall_field`):
+        F_h += sum_i m_i phi_i, mu_i += phi_i, F^C_i -= m_i grad phi_i, in place for masses
+        M (K, N) (``mu`` may be None)."""
+        if self.phi is None:
+            return
+        M = np.asarray(M)
+        free_energy += M @ self.phi
+        if mu is not None:
+            mu += self.phi[None]
+        fc -= M[:, :, None] * self.grad_phi[None]
+
+    def slave(self, M):
+        """The wall atoms' masses (K, Ns) for fluid masses M (K, N): the partners' (mirror),
+        else the fixed ones."""
+        M = np.asarray(M)
+        if self.partner is None:
+            return np.broadcast_to(self.masses, M.shape[:-1] + self.masses.shape)
+        return M[..., self.partner]
+
+    def fold(self, n, mu, fc, mu_s, fc_s):
+        """Add the images' mu_s (K, Ns) and F^C_s (K, Ns, d) to their partners' mu (K, N)
+        and fc (K, N, d) in place (the mirror model; nothing for frozen atoms).  ``mu`` may be
+        None."""
+        if self.partner is None:
+            return
+        p = self.partner
+        sign = np.ones(fc.shape[-1])
+        sign[self.axis] = -1.0
+        for k in range(fc.shape[0]):
+            if mu is not None:
+                mu[k] += np.bincount(p, weights=mu_s[k], minlength=n)
+            for c in range(fc.shape[-1]):
+                fc[k, :, c] += sign[c] * np.bincount(p, weights=fc_s[k, :, c], minlength=n)
 
     @classmethod
     def of_scene(cls, scene, eps_w=None):
@@ -105,8 +152,13 @@ class Solid:
         from pyworkflow.physics import walls
 
         eps = wetting(scene)[0] if eps_w is None else float(eps_w)
-        return cls(walls.solid_positions(scene), walls.solid_masses(scene), walls.SOLID_TYPE,
-                   walls.pair_coeffs(eps), walls.lammps_box(scene))
+        xs, ms, box = walls.solid_positions(scene), walls.solid_masses(scene), walls.lammps_box(scene)
+        if walls.is_mirror(scene):  # wetting by the potential, no pair term
+            phi, grad = walls.wall_field(scene, eps)
+            return cls(xs, ms, walls.SOLID_TYPE, walls.pair_coeffs(0.0, mirror=True), box,
+                       partner=walls.mirror_partners(scene), axis=walls.axis(scene), phi=phi,
+                       grad_phi=grad)
+        return cls(xs, ms, walls.SOLID_TYPE, walls.pair_coeffs(eps), box, axis=walls.axis(scene))
 
 
 def shear_fix_command(shear, fix_id: str = SHEAR_FIX) -> str:
@@ -227,13 +279,24 @@ class FixedEngine:
                 views[-1] = np_.extract_fix(SHEAR_FIX, lammps.LMP_STYLE_ATOM,
                                             lammps.LMP_TYPE_ARRAY)[:n]
             self._cached = tuple(views)
+            if self.solid is not None:  # the wall atoms' rows: masses in, F^C and mu out
+                sl = slice(n, n + len(self.solid.masses))
+                self._solid_views = (np_.extract_atom("rmass")[sl],
+                                     np_.extract_atom("d2_sphk_fc")[sl],
+                                     np_.extract_atom("d_sphk_mu")[sl])
         return self._cached
+
+    def _mirrored(self):
+        """The wall atoms are mirror images (their masses follow the fluid's)."""
+        return self.solid is not None and self.solid.partner is not None
 
     def _run(self, m, P):
         """One evaluation; returns views (fc, ff, mu, ext) and (F_h, sum m phi).
         ``ext`` is the fix's per-atom array (phi, Fx, Fy, Fz) or None."""
         rmass, v, fc, ff, mu, ext = self._views()
         rmass[:] = m
+        if self._mirrored():
+            self._solid_views[0][:] = self.solid.slave(m)
         np.divide(P, m[:, None], out=v[:, : self.dim])
         t = time.perf_counter()
         self.sys.lmp.command("run 1 pre no post no")
@@ -271,6 +334,11 @@ class FixedEngine:
                 out.fc[k] = fc[:, :d]
                 if want_mu:
                     out.mu[k] = mu
+            if self._mirrored():
+                _, fcs, mus = self._solid_views
+                mk = out.mu[k : k + 1] if want_mu else None
+                self.solid.fold(self.n, mk, out.fc[k : k + 1], mus[None], fcs[None, :, :d])
+                self.solid.add_field(M[k : k + 1], out.free_energy[k : k + 1], mk, out.fc[k : k + 1])
         return out
 
     @property
@@ -331,6 +399,10 @@ class MultiImageEngine(FixedEngine):
             ns = len(solid.masses)
             np_.extract_atom("d2_sphk_mimg")[n : n + ns] = solid.masses[:, None]
             np_.extract_atom("d2_sphk_vimg")[n : n + ns] = 0.0
+            if solid.partner is not None:  # mirror images: masses per call, results folded
+                self._mimg_s = np_.extract_atom("d2_sphk_mimg")[n : n + ns]
+                self._fcimg_s = np_.extract_atom("d2_sphk_fcimg")[n : n + ns].reshape(ns, K, 3)
+                self._muimg_s = np_.extract_atom("d2_sphk_muimg")[n : n + ns]
         self._mimg = np_.extract_atom("d2_sphk_mimg")[:n]
         self._vimg = np_.extract_atom("d2_sphk_vimg")[:n].reshape(n, K, 3)
         self._fcimg = np_.extract_atom("d2_sphk_fcimg")[:n].reshape(n, K, 3)
@@ -374,6 +446,8 @@ class MultiImageEngine(FixedEngine):
             c = hi - lo
             Mc = np.asarray(M[lo:hi])
             self._mimg[:, :c] = Mc.T
+            if self._mirrored():
+                self._mimg_s[:, :c] = self.solid.slave(Mc).T
             # v = P/m into the (n, K, 3) columns, and F^C, -R v out of them: strided copies
             # in C (pyworkflow.runtime.native.copy3; numpy's are 3-4x slower on rows of 2-3 doubles)
             copy3(self._vimg[:, :c, :d], np.asarray(P[lo:hi], dtype=float).transpose(1, 0, 2), Mc.T)
@@ -387,6 +461,11 @@ class MultiImageEngine(FixedEngine):
             out.free_energy[lo:hi] = [self._eimage[k] for k in range(c)]
             if want_mu:
                 out.mu[lo:hi] = self._muimg[:, :c].T
+            if self._mirrored():
+                mk = out.mu[lo:hi] if want_mu else None
+                self.solid.fold(n, mk, out.fc[lo:hi], self._muimg_s[:, :c].T,
+                                self._fcimg_s[:, :c, :d].transpose(1, 0, 2))
+                self.solid.add_field(Mc, out.free_energy[lo:hi], mk, out.fc[lo:hi])
             if forced:
                 out.fext[lo:hi] = Mc[:, :, None] * self._acc[None]
                 out.fc[lo:hi] += out.fext[lo:hi]

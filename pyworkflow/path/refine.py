@@ -84,7 +84,7 @@ def to_toml(scene) -> str:
     """TOML text of a validated scene (every key with a value; parse(to_toml(s)) == s)."""
     lines = [f"name = {_toml_value(scene.name)}", f"dimension = {scene.dimension}",
              f"box = {_toml_value(tuple(float(L) for L in scene.box))}"]
-    for table in ("fluid", "particles", "path", "shear", "dynamics"):
+    for table in ("fluid", "particles", "path", "shear", "dynamics", "wall"):
         obj = getattr(scene, table)
         if obj is None:
             continue
@@ -449,13 +449,16 @@ def summarize(scene, levels, order=None, continuum=True, t0=None, relax_tol=None
         if scene.shear is not None:
             out["warnings"].append("a [shear] scene: the continuum reference is the unforced "
                                    "barrier, not comparable with H_TS - H_III")
-        ref = C.reference(scene, check_points_per_width=0) if reference is None else reference
+        ref = C.scene_reference(scene, check_points_per_width=0) if reference is None else reference
         cont = dict(barrier=ref["F_saddle"] - ref["F_uniform"],
                     droplet_depth=ref["F_droplet"] - ref["F_uniform"],
                     reverse_barrier=ref["F_saddle"] - ref["F_droplet"])
         out["continuum"] = dict(**cont, F_uniform=ref["F_uniform"], F_droplet=ref["F_droplet"],
                                 F_saddle=ref["F_saddle"], grid=ref["grid"],
                                 wall_time=ref.get("wall_time_total", ref.get("wall_time")))
+        for k in ("wall", "homogeneous_barrier", "ratio", "cnt_factor", "vapor"):  # wall scenes
+            if k in ref:
+                out["continuum"][k] = ref[k]
         for q in QUANTITIES:
             c = cont[q]
             out[q]["continuum"] = c

@@ -1,27 +1,37 @@
-"""Flat walls of a scene's ``[wall]`` table (DESIGN.md §6, §7): the solid particles, the
+"""Flat walls of a scene's ``[wall]`` table (DESIGN.md §6, §7): the wall atoms, the
 LAMMPS box that holds them, the wetting parameter eps_w of the pair style's wall model
 (``pair_coeff 2 2 solid``, ``pair_coeff 1 2 wall eps_w``; doc "Walls and wetting") and the
 initial sessile droplet.
 
 Geometry.  ``box`` is the fluid's domain; along the wall's normal axis a (``normal`` =
 "x", "y", "z") the walls are the planes at 0 and at L_a and the fluid's lattice is the
-scene's (rows at (j + 1/2) dx).  The solid is one slab of ``rows`` lattice rows (the
-same square lattice continued, rows at L_a + (j + 1/2) dx, j < rows) of thickness
-t = rows dx >= the kernel cutoff, in a LAMMPS box that is periodic on every axis with
-length L_a + t on the normal axis: the slab is the upper wall's solid and, across the
-periodic boundary, the lower wall's (its rows at -(j + 1/2) dx).  Since t >= rc no
-fluid pair crosses the slab, so each fluid atom sees its own wall and never the fluid
-beyond it; one slab serves both walls (half the solid atoms of two layers), and the pair
-style runs in a periodic box as in every other scene (no shrink-wrapped boundary, the
-same ghost exchange, the multi-image mode unchanged).
+scene's (rows at (j + 1/2) dx).  The wall atoms are one slab of ``rows`` lattice rows
+(the same square lattice continued, rows at L_a + (j + 1/2) dx, j < rows) in a LAMMPS
+box that is periodic on every axis with length L_a + t on the normal axis (t = rows dx):
+the slab's first rows are the upper wall's and, across the periodic boundary, its last
+rows the lower wall's (at -(j + 1/2) dx).  No fluid pair crosses the slab, so each fluid
+atom sees its own wall and never the fluid beyond it; the pair style runs in a periodic
+box as in every other scene (the same ghost exchange, the multi-image mode unchanged).
 
-Solid masses: rho_s dx^d per atom (``solid_density``, default 2 rho_v: the particle wall
-nearest to neutral among the rho_s at which the continuum's eps_w = 0 is neutral).  eps_w comes from the
-continuum's Young map of this fluid, kernel, rho_s and background pressure
-(:func:`pyworkflow.continuum.wall.wetting`); with pb = 0 and rho_s <= 2 rho_v the
-neutral wall (90 degrees) is eps_w = 0.
+Two models (``wall.model``):
 
-Units: lj (lengths, densities mass/length^d, eps_w energy/mass^2 x length^d).
+* "mirror" (default): the wall atoms are the fluid's mirror images.  Slab row j < g
+  (g = ceil(cutoff / spacing)) is the reflection of fluid row N_a - 1 - j across the
+  upper wall, row g + i the reflection of fluid row g - 1 - i across the lower one
+  (t = 2 g dx), and each wall atom carries its partner's mass in every evaluation
+  (:func:`mirror_partners`; :class:`pyworkflow.lammps.engine.Solid`).  The fluid's F_h
+  with these atoms is half of F_h of the periodic box doubled along the normal in the
+  mirror-symmetric state, so at eps_w = 0 the wall is exactly a mirror plane
+  (gamma_sv = gamma_sl = 0, 90 degrees).  Wetting is a potential per unit mass
+  eps_w v(distance / l) of range l (default two interface widths, :func:`wall_field`;
+  continuum: int rho phi, :class:`pyworkflow.continuum.wall.MirrorWall`).  The atoms are
+  at rest: the fluid-wall pair friction is no slip.
+* "solid": frozen atoms of a fixed density rho_s (``solid_density``, default 2 rho_v),
+  ``rows`` = ``thickness`` / dx (default ceil(cutoff / spacing)): a real solid, whose
+  neutral wall is not a mirror (README "Walls", measured).
+
+Units: lj (lengths, densities mass/length^d; eps_w energy/mass for the mirror model's
+potential, energy/mass^2 x length^d for the solid model's pair term).
 """
 
 from __future__ import annotations
@@ -40,12 +50,26 @@ def axis(scene) -> int:
     return AXES[scene.wall.normal]
 
 
+def is_mirror(scene) -> bool:
+    """The wall atoms are the fluid's mirror images (``wall.model = "mirror"``)."""
+    return scene.wall.model == "mirror"
+
+
+def _reach(scene) -> int:
+    """ceil(cutoff / spacing): the rows a fluid atom's kernel reaches beyond a wall."""
+    pa = scene.particles
+    return int(math.ceil(pa.rc / pa.spacing - 1e-9))
+
+
 def rows(scene) -> int:
-    """Solid rows of the slab: ``wall.thickness`` / spacing, or for "auto"
+    """Rows of the wall slab: mirror, 2 ceil(cutoff / spacing) (each wall's images of the
+    rows within the cutoff); solid, ``wall.thickness`` / spacing or for "auto"
     ceil(cutoff / spacing) (the fewest rows whose thickness reaches the cutoff)."""
     w, pa = scene.wall, scene.particles
+    if is_mirror(scene):
+        return 2 * _reach(scene)
     if w.thickness == "auto":
-        return int(math.ceil(pa.rc / pa.spacing - 1e-9))
+        return _reach(scene)
     return int(round(w.thickness / pa.spacing))
 
 
@@ -55,9 +79,13 @@ def thickness(scene) -> float:
 
 
 def solid_density(scene) -> float:
-    """rho_s of the solid (mass/length^d): ``wall.solid_density``, or 2 rho_v for "auto" (the
-    largest rho_s at which eps_w = 0 is neutral in the continuum with pb = 0; measured on the
-    particles' planar tensions at dx = 0.5: 92.8 degrees at eps_w = 0, 112.3 with rho_s = rho_v)."""
+    """rho_s of the "solid" model (mass/length^d): ``wall.solid_density``, or 2 rho_v for
+    "auto" (the largest rho_s at which eps_w = 0 is neutral in the continuum with pb = 0;
+    measured on the particles' planar tensions at dx = 0.5: 92.8 degrees at eps_w = 0,
+    112.3 with rho_s = rho_v).  The mirror model: rho_mean (its atoms' set-up masses; each
+    evaluation gives them their partners')."""
+    if is_mirror(scene):
+        return float(scene.fluid.rho_mean)
     v = scene.wall.solid_density
     return 2.0 * float(scene.fluid.rho_v) if v == "auto" else float(v)
 
@@ -82,15 +110,82 @@ def solid_positions(scene) -> np.ndarray:
     return x
 
 
+def mirror_partners(scene) -> np.ndarray:
+    """(Ns,) index into the fluid's lattice (:func:`pyworkflow.physics.lattice.positions`
+    order) of each wall atom's partner: the fluid atom it is the mirror image of
+    (slab row j < g: fluid row N_a - 1 - j; row j >= g: fluid row 2 g - 1 - j)."""
+    from pyworkflow.physics.lattice import positions as lattice_positions
+
+    a, dx, g = axis(scene), scene.particles.spacing, _reach(scene)
+    L, t = scene.box[a], thickness(scene)
+    fluid = lattice_positions(scene.box, dx, "square")
+    xs = solid_positions(scene)
+    y = xs[:, a]
+    img = xs.copy()
+    upper = y < L + g * dx
+    img[upper, a] = 2.0 * L - y[upper]           # reflected across y = L
+    img[~upper, a] = (L + t) - y[~upper]         # y - (L + t) reflected across y = 0
+    cells = np.floor(fluid / dx).astype(np.int64)
+    want = np.floor(img / dx).astype(np.int64)
+    shape = np.max(cells, axis=0) + 1
+    key = np.ravel_multi_index(cells.T, shape)
+    order = np.argsort(key)
+    wk = np.ravel_multi_index(want.T, shape)
+    idx = order[np.searchsorted(key[order], wk)]
+    if not np.allclose(fluid[idx], img, atol=1e-9 * dx):
+        raise RuntimeError("mirror wall: a wall atom has no fluid partner on the lattice")
+    return idx
+
+
+def field_range(scene) -> float:
+    """Range l of the mirror wall's wetting potential (length): ``wall.range``, or for
+    "auto" 2 interface widths (resolved by the lattice, so the particle sums converge to
+    the continuum's integral under refinement; a range of the kernel's would not: measured,
+    README "Walls")."""
+    v = getattr(scene.wall, "range", "auto")
+    return 2.0 * float(scene.fluid.width) if v == "auto" else float(v)
+
+
+def profile(s):
+    """The wetting potential's shape v(s) = (1 - s^2)^3 for |s| < 1, else 0 (v(0) = 1;
+    even in s, so the potential continued across the mirror is smooth there, and C^2 at
+    the range), and dv/ds; s = distance / range (arrays)."""
+    s = np.asarray(s, dtype=float)
+    u = np.clip(1.0 - s * s, 0.0, None)
+    return u ** 3, -6.0 * s * u ** 2
+
+
+def wall_field(scene, eps_w, positions=None):
+    """The mirror wall's wetting potential per unit mass at the fluid's atoms,
+    phi(x) = eps_w [v(x_a / l) + v((L_a - x_a) / l)] (both walls; :func:`profile`,
+    l = :func:`field_range`), and its gradient: (phi (N,), grad (N, d)).  It adds
+    sum_i m_i phi_i to F_h (continuum: int rho phi, :class:`pyworkflow.continuum.wall.MirrorWall`);
+    eps_w > 0 repels the fluid (drying), eps_w < 0 attracts it (wetting).  Units: eps_w and phi
+    energy/mass."""
+    from pyworkflow.physics.lattice import positions as lattice_positions
+
+    a, L, l = axis(scene), scene.box[axis(scene)], field_range(scene)
+    x = lattice_positions(scene.box, scene.particles.spacing, "square") if positions is None else positions
+    y = np.asarray(x)[:, a]
+    v0, d0 = profile(y / l)
+    v1, d1 = profile((L - y) / l)
+    phi = float(eps_w) * (v0 + v1)
+    grad = np.zeros_like(np.asarray(x, dtype=float))
+    grad[:, a] = float(eps_w) * (d0 - d1) / l
+    return phi, grad
+
+
 def solid_masses(scene) -> np.ndarray:
     """(Ns,) masses of the solid atoms: rho_s dx^d."""
     n = len(solid_positions(scene))
     return np.full(n, solid_density(scene) * scene.particles.spacing ** scene.dimension)
 
 
-def pair_coeffs(eps_w: float) -> tuple:
-    """The pair_coeff lines of the wall model after ``pair_coeff * *``."""
-    return (f"pair_coeff {SOLID_TYPE} {SOLID_TYPE} solid", f"pair_coeff 1 {SOLID_TYPE} wall {float(eps_w)!r}")
+def pair_coeffs(eps_w: float, mirror: bool = False) -> tuple:
+    """The pair_coeff lines of the wall model after ``pair_coeff * *`` (``mirror``: the
+    wall atoms are mirror images, ``solid mirror``: the penalty counts them as fluid)."""
+    return (f"pair_coeff {SOLID_TYPE} {SOLID_TYPE} solid{' mirror' if mirror else ''}",
+            f"pair_coeff 1 {SOLID_TYPE} wall {float(eps_w)!r}")
 
 
 def cap_radius(scene, R_mirror: float) -> float:
@@ -128,3 +223,50 @@ def mirrored(scene):
     b = list(scene.box)
     b[axis(scene)] *= 2
     return replace(scene, box=tuple(b), wall=None)
+
+
+def contact_angle_of(scene, positions, density, exclude=None):
+    """The contact angle (degrees) of a sessile droplet on the lower wall from a density
+    field on the scene's square lattice (2D): the points of the (rho_v + rho_l)/2
+    contour, interpolated linearly along the lattice's rows and columns, farther than
+    ``exclude`` from the wall (default the wetting potential's range), fitted by a circle
+    (algebraic least squares); theta = arccos(-y_c / R) with y_c the circle's centre height
+    above the wall (the circle continued to the wall: the apparent Young angle of the cap,
+    not the interface's local slope inside the potential's range).  Returns (theta, R, y_c,
+    number of contour points)."""
+    if scene.dimension != 2:
+        raise ValueError("contact_angle_of: 2D scenes")
+    fl = scene.fluid
+    a, dx = axis(scene), scene.particles.spacing
+    b = 1 - a
+    cut = 0.5 * (fl.rho_v + fl.rho_l)
+    x = np.asarray(positions, dtype=float)
+    rho = np.asarray(density, dtype=float)
+    ia = np.rint(x[:, a] / dx - 0.5).astype(int)
+    ib = np.rint(x[:, b] / dx - 0.5).astype(int)
+    grid = np.full((ib.max() + 1, ia.max() + 1), np.nan)
+    grid[ib, ia] = rho
+    pts = []
+    for axis_k in (0, 1):  # crossings along the lateral rows (axis 0) and the normal columns
+        g = grid if axis_k == 0 else grid.T
+        lo, hi = g[:-1], g[1:]
+        i, j = np.nonzero((lo - cut) * (hi - cut) < 0)
+        t = (cut - lo[i, j]) / (hi[i, j] - lo[i, j])
+        u = (i + 0.5 + t) * dx  # along the differenced axis
+        v = (j + 0.5) * dx
+        if axis_k == 0:  # differenced the lateral index: (lateral, normal) = (u, v)
+            pts.append(np.stack([u, v], axis=1))
+        else:
+            pts.append(np.stack([v, u], axis=1))
+    P = np.vstack(pts)
+    ex = field_range(scene) if exclude is None else float(exclude)
+    P = P[P[:, 1] > ex]
+    if len(P) < 5:
+        raise ValueError("contact_angle_of: too few contour points away from the wall")
+    # circle (X - xc)^2 + (Y - yc)^2 = R^2 as a linear least-squares problem
+    A = np.column_stack([2 * P[:, 0], 2 * P[:, 1], np.ones(len(P))])
+    rhs = (P ** 2).sum(axis=1)
+    (xc, yc, c), *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    R = math.sqrt(c + xc * xc + yc * yc)
+    theta = math.degrees(math.acos(max(-1.0, min(1.0, -yc / R))))
+    return theta, R, float(yc), len(P)

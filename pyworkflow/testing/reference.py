@@ -629,3 +629,88 @@ def minimize_masses(session, m0, free, lower, **options):
                    options=options)
     m[free] = res.x
     return res, m
+
+
+def mirror_wall_tensions(dx, eps_list, Ly=16.0, stabilize=0.16, fe=DOUBLEWELL, kappa=KAPPA,
+                         wall_range="auto"):
+    """Planar tensions of the mirror wall (``wall.model = "mirror"``) on the particles:
+    a column 10 dx wide (periodic) between mirror walls at y = 0 and Ly, sigma = 1.2 dx,
+    the tapered kernel (rc = 3 sigma), on the engine of the path
+    (:class:`pyworkflow.lammps.engine.FixedEngine` with its mirror atoms and the wetting
+    potential of range ``wall_range`` (:func:`pyworkflow.physics.walls.wall_field`), so F_h
+    and mu are functions of the fluid's masses alone).  At coexistence (the double well: mu_c = 0,
+    p_c = 0, P0 = 0) the excess grand potential is F_h itself:
+
+        gamma_sw = min over the fluid masses of F_h / (2 L_x)
+
+    with the column started uniform at rho_b = rho_v or rho_l and its two middle rows held
+    at rho_b; gamma_lv from a liquid slab in vapor in the periodic column (no wall).
+    Returns dict(gamma_lv, rows=[(eps_w, gamma_sv, gamma_sl, theta_degrees)]) and the
+    column's kernel (for the continuum's :class:`pyworkflow.continuum.wall.MirrorWall`)."""
+    from types import SimpleNamespace
+
+    from scipy.optimize import minimize
+
+    from pyworkflow.lammps.engine import FixedEngine, Solid
+    from pyworkflow.physics import walls
+
+    sigma = 1.2 * dx
+    rc = 3.0 * sigma
+    Lx = 10 * dx
+    if fe[0] != "doublewell":
+        raise ValueError("mirror_wall_tensions: the double well (coexistence at mu = p = 0)")
+    rv, rl = fe[2], fe[3]
+    width = math.sqrt(kappa / (2.0 * fe[1])) * 2.0 / (rl - rv)  # the double well's tanh width
+    pair = PairSettings(sigma=sigma, kappa=kappa, fe=fe, split=True,
+                        stabilize=stabilize, cutoff=rc)
+    box = (Lx, Ly)
+    x = square_lattice(box, dx)
+    y = x[:, 1]
+    cell = dx * dx
+    held_mid = np.abs(y - 0.5 * Ly) < dx
+
+    def relax(engine, m0, free):
+        m = np.array(m0, dtype=float)
+        zero = np.zeros((len(m), 2))
+
+        def fun(z):
+            m[free] = z
+            _, _, U, mu = engine.evaluate(m, zero)
+            return U, mu[free]
+
+        res = minimize(fun, m[free], jac=True, method="L-BFGS-B",
+                       bounds=[(1e-9 * float(np.max(m0)), None)] * int(free.sum()),
+                       options=dict(maxiter=20000, maxfun=40000, ftol=1e-15, gtol=1e-11, maxcor=30))
+        return float(res.fun)
+
+    # gamma_lv: liquid in the middle half of the periodic column, two interfaces
+    rho0 = rv + 0.5 * (rl - rv) * (np.tanh(y - 0.25 * Ly) - np.tanh(y - 0.75 * Ly))
+    edge = np.minimum(y, Ly - y) < dx
+    rho0 = np.where(held_mid, rl, np.where(edge, rv, rho0))
+    eng = FixedEngine(box, x, pair, masses=rho0 * cell)
+    try:
+        glv = relax(eng, rho0 * cell, ~(held_mid | edge)) / (2 * Lx)
+    finally:
+        eng.close()
+    scene = SimpleNamespace(box=box, particles=SimpleNamespace(spacing=dx, rc=rc),
+                            wall=SimpleNamespace(normal="y", model="mirror", range=wall_range),
+                            fluid=SimpleNamespace(rho_mean=rv, width=width))
+    rows = []
+    for eps in eps_list:
+        phi, grad = walls.wall_field(scene, eps, x)
+        solid = Solid(walls.solid_positions(scene), np.zeros(len(walls.solid_positions(scene))),
+                      walls.SOLID_TYPE, walls.pair_coeffs(0.0, mirror=True), walls.lammps_box(scene),
+                      partner=walls.mirror_partners(scene), axis=1, phi=phi, grad_phi=grad)
+        out = []
+        for rb in (rv, rl):
+            m0 = np.full(len(x), rb * cell)
+            solid.masses = m0[solid.partner]
+            eng = FixedEngine(box, x, pair, masses=m0, solid=solid)
+            try:
+                out.append(relax(eng, m0, ~held_mid) / (2 * Lx))
+            finally:
+                eng.close()
+        sv, sl = out
+        th = math.degrees(math.acos(max(-1.0, min(1.0, (sv - sl) / glv))))
+        rows.append((float(eps), sv, sl, th))
+    return dict(gamma_lv=glv, rows=rows, sigma=sigma, rc=rc)
