@@ -244,7 +244,12 @@ def _check(a):
     for w in S.advice(sc):
         _warn(w)
     S.check_path(sc)
-    win = S.droplet_window(sc)
+    if sc.wall is not None:  # the nucleus on the wall: half of the mirror picture's
+        from pyworkflow.physics.walls import mirrored
+
+        win = S.droplet_window(mirrored(sc))
+    else:
+        win = S.droplet_window(sc)
     from pyworkflow.config.plan import resolve
 
     plan = resolve(sc)
@@ -252,7 +257,8 @@ def _check(a):
         from pyworkflow.path.setup import wall_plan
 
         plan = wall_plan(plan, sc)
-    print(f"droplet (classical nucleation in this box): critical radius {win['R_star']:.3g}, "
+    where = "the mirror picture of this box" if sc.wall is not None else "this box"
+    print(f"droplet (classical nucleation in {where}): critical radius {win['R_star']:.3g}, "
           f"stable radius {win['R_B']:.3g}, initial radius {plan.droplet_radius:.3g}")
     print("plan (every automatic choice; the path file stores it as attribute 'plan'):")
     for line in plan.lines():
