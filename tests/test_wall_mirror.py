@@ -251,3 +251,25 @@ def test_body_force_poiseuille_flow_between_mirror_walls_is_no_slip(scenes):
     assert abs(lo) < 0.5 * dx and abs(hi - L) < 0.5 * dx
     ua = rho * acc / (2 * eta_eff) * y * (L - y)
     assert np.abs(u - ua).max() < 0.10 * ua.max()
+
+
+@pytest.mark.parametrize("theta", [60.0, 90.0, 120.0])
+def test_contact_angle_of_a_drawn_cap(theta):
+    """pyworkflow.physics.walls.contact_angle_of on a tanh cap drawn on wall-2d's lattice
+    (circle of radius 5.5 whose centre sits at -R cos theta): the circle fit returns theta
+    within 0.5 degree and R within 2 % (the contour of a tanh profile is the circle at
+    the mid density; the linear interpolation along rows and columns errs by O(dx^2 / w))."""
+    import math
+
+    from pyworkflow.physics import walls
+    from pyworkflow.physics.lattice import positions
+
+    sc = S.load(WALL2D)
+    x = positions(sc.box, 0.5)
+    R = 5.5
+    yc = -R * math.cos(math.radians(theta))
+    r = np.hypot(x[:, 0] - 10.0, x[:, 1] - yc)
+    rho = 2.0 - np.tanh(r - R)  # rho_v = 1 outside, rho_l = 3 inside, width 1
+    th, Rfit, yfit, npts = walls.contact_angle_of(sc, x, rho)
+    assert th == pytest.approx(theta, abs=0.5) and Rfit == pytest.approx(R, rel=0.02)
+    assert npts >= 10
