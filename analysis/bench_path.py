@@ -14,7 +14,9 @@ measured in the same run):
 4. time to a converged path, explicit and Anderson steppers, for the main-job scene
    (``--scenes``: also every other scene in inputs/scenes/ with its default stepper,
    about 15 minutes in all, most of it droplet-2d), counted also in "image sweeps" =
-   wall time / the LAMMPS time of one sweep of K-2 images.
+   wall time / the LAMMPS time of one sweep of K-2 images;
+5. walls: one iteration of wall-2d against the same fluid in the periodic 20 x 10 box,
+   per fluid particle-image.
 
 Usage:  PYTHONPATH=. .venv/bin/python analysis/bench_path.py [--quick] [--scenes]
 (``make bench`` runs it after bench_pair.py).  Run it on an idle machine: another
@@ -210,6 +212,31 @@ def table_converged(paths):
     return rows
 
 
+def table_walls(iters=10):
+    """Table 5: one string iteration of wall-2d (800 fluid atoms between mirror walls, 320
+    mirror images) against the same fluid in the periodic 20 x 10 box without walls, per
+    fluid particle-image, measured alternately in this run."""
+    text = (ROOT / "inputs" / "scenes" / "wall-2d.toml").read_text()
+    periodic = re.sub(r"(?ms)^\[wall\].*?(?=^\[)", "", text).replace('name = "wall-2d"', 'name = "periodic-20x10"')
+    print("\n5. walls: one string iteration, wall-2d against the periodic 20 x 10 box (same fluid, 20 images)")
+    print("| scene | wall s/iteration | LAMMPS s/iteration | us per fluid particle-image |")
+    print("|---|---|---|---|")
+    rows = {}
+    for _ in range(2):  # alternate, keep the best of each
+        for name, t in (("wall-2d", text), ("periodic 20x10", periodic)):
+            sc = S.parse(t)
+            w, l = iteration_time(sc, iters)
+            per = w / (800 * (sc.path.images - 2)) * 1e6
+            if name not in rows or w < rows[name][0]:
+                rows[name] = (w, l, per)
+    for name, (w, l, per) in rows.items():
+        print(f"| {name} | {w:.4f} | {l:.4f} | {per:.3f} |")
+    ratio = rows["wall-2d"][0] / rows["periodic 20x10"][0]
+    print(f"wall / periodic: {ratio:.2f} per fluid particle-image (the mirror images add "
+          f"320 / 800 = 40 % atoms within the cutoff of the fluid)")
+    return dict(rows=rows, ratio=ratio)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes, fewer repetitions")
@@ -220,6 +247,7 @@ def main():
     res = dict(split=table_split(a.quick), scaling=table_scaling(a.quick), ranks=table_ranks())
     paths = sorted((ROOT / "inputs" / "scenes").glob("*.toml")) if a.scenes else [MAIN]
     res["converged"] = table_converged(paths)
+    res["walls"] = table_walls()
     print(f"load average {os.getloadavg()[0]:.2f} at the end")
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
