@@ -1,12 +1,18 @@
-"""Walls in scenes and in the fixed-position path (issue 23, second increment).
+"""Walls in scenes and in the fixed-position path (issue 23; the mirror wall's own
+identities are in tests/test_wall_mirror.py).
 
-* the ``[wall]`` table: every bad value is a one-line SceneError naming the key;
-* ``check`` prints the wall (solid rows, eps_w of the continuum map, its angle);
+* the ``[wall]`` table: every bad value is a one-line SceneError naming the key, the
+  solid model's keys belong to it;
+* ``check`` prints the wall (the mirror images, eps_w of the continuum map, its angle);
+* the mirror images sit at their partners' reflections;
 * the remap geometry of a wall scene ends at the walls (no cell, no kernel across them);
-* the engines with walls: forces, mu and F_h of the fluid atoms equal those of a plain
-  LAMMPS system of fluid and solid atoms built here by hand (no pyworkflow.physics.walls),
-  per-image and multi-image; the results hold the fluid's N atoms only;
-* the path on the wall-2d scene converges, and its images carry only the fluid's masses.
+* the engines with the solid model: forces, mu and F_h of the fluid atoms equal those of
+  a plain LAMMPS system of fluid and solid atoms built here by hand (no
+  pyworkflow.physics.walls), per-image and multi-image; the results hold the fluid's N
+  atoms only;
+* the path on the wall-2d scene converges, and its images carry only the fluid's masses;
+* ``continuum`` of wall-2d; ``dynamics`` refuses walls, ``continuum`` and ``refine`` the
+  solid model.
 """
 
 from __future__ import annotations
@@ -263,16 +269,15 @@ def test_wall_path_converges_with_fluid_only_state(wall_path):
     assert np.abs(P[0]).max() == 0 and np.abs(P[-1]).max() == 0
     rho_B = m[-1] / 0.25
     mid = np.abs(x[:, 0] - 10.0) < 1.0
-    # liquid at the wall under the cap (its rows next to the wall are layered: measured
-    # 3.95, 2.26, 3.46 for y = 0.25, 0.75, 1.25, the fixed lattice's response to the wall)
-    assert rho_B[mid & (x[:, 1] < 1.5)].mean() > 2.5
+    # liquid at the wall under the cap (the mirror wall: no layering, measured 3.035,
+    # 3.029, 2.998 for y = 0.25, 0.75, 1.25; the solid model layers them: 3.95, 2.26, 3.46)
+    assert np.abs(rho_B[mid & (x[:, 1] < 1.5)] - 3.0).max() < 0.1
     band = (x[:, 1] > 6.0) & (x[:, 1] < 8.0)
-    assert rho_B[band].max() < 1.3  # vapor above (the rows next to the upper wall are layered)
-    bulk = (x[:, 1] > 3.0) & (x[:, 1] < 7.0)
+    assert rho_B[band].max() < 1.1  # vapor above (measured 1.060)
     for y0 in np.unique(x[:, 1]):  # every row of A is uniform along x (the walls are flat)
         row = m[0][x[:, 1] == y0]
         assert np.ptp(row) < 1e-9 * row.mean()
-    assert np.ptp(m[0][bulk]) < 0.05 * m[0][bulk].mean()  # A nearly uniform between the walls
+    assert np.ptp(m[0]) < 1e-12 * m[0].mean()  # A uniform up to the walls: a mirror
     assert 0.0 < barrier < 2.0202  # below the homogeneous barrier of the mirrored box
 
 
