@@ -72,8 +72,10 @@ def _close(a, b, name):
     return err
 
 
-def _compare(box, pair, forcing=None, K=4, seed=3, spacing=0.5, eps=None, **states):
+def _compare(box, pair, forcing=None, K=4, seed=3, spacing=0.5, eps=None, jitter=0.0, **states):
     x = square_lattice(box, spacing)
+    if jitter:  # off the lattice: atoms with different numbers of pairs
+        x = np.mod(x + jitter * np.random.default_rng(seed).standard_normal(x.shape), box)
     M, P = _states(box, x, K, seed, **states)
     ref = MultiImageEngine(box, x, pair, forcing=forcing, images=K)
     arr = ArrayEngine(box, x, pair, forcing=forcing, device="cpu")
@@ -116,6 +118,19 @@ def test_array_engine_equals_lammps_3d():
     _compare(BOX3, _pair(eta=(2.0, 6.0), stabilize=0.3), K=3, seed=5)
 
 
+def test_array_engine_equals_lammps_off_the_lattice():
+    """Positions off the lattice (2D and 3D): the atoms' numbers of pairs differ, so that
+    the engine's slot table has empty slots (zero kernel values), and the numbers still
+    equal LAMMPS's."""
+    for box in (BOX2, BOX3):
+        _compare(box, _pair(eta=(2.0, 6.0)), K=2, seed=4, jitter=0.08)
+        x = square_lattice(box, 0.5)  # the positions of _compare, their pairs counted
+        x = np.mod(x + 0.08 * np.random.default_rng(4).standard_normal(x.shape), box)
+        kd = from_kdtree(box, x, 1.8)
+        count = np.bincount(np.concatenate([kd.i, kd.j]), minlength=len(x))
+        assert count.min() < count.max()
+
+
 def test_array_engine_penalty_changed_after_setup():
     """set_stabilize reaches the next evaluation, as the pair style's extract pointer."""
     _, _, e0 = _compare(BOX2, _pair(), eps=0.0)
@@ -155,6 +170,45 @@ def test_array_engine_is_deterministic():
     for k in ("free_energy", "fc", "ff", "mu"):
         assert np.array_equal(getattr(r[0], k), getattr(r[1], k)), k
         assert np.array_equal(getattr(r[0], k), getattr(r[2], k)), k
+
+
+def test_an_image_does_not_depend_on_the_images_beside_it():
+    """On the CPU an image's bits do not depend on how many images its call holds nor on
+    its place among them (one image per compiled call): what makes the path under
+    mpirun, whose ranks evaluate blocks of other sizes, the serial one bit for bit."""
+    x = square_lattice(BOX2, 0.5)
+    M, P = _states(BOX2, x, 6, 9)
+    eng = ArrayEngine(BOX2, x, _pair(), device="cpu")
+    ref = eng.evaluate_images(M, P, True)
+    for lo, hi in ((0, 1), (5, 6), (1, 4), (2, 6)):
+        r = eng.evaluate_images(M[lo:hi], P[lo:hi], True)
+        for k in ("free_energy", "fc", "ff", "mu"):
+            assert np.array_equal(getattr(r, k), getattr(ref, k)[lo:hi]), (k, lo, hi)
+
+
+@pytest.mark.parametrize("case", sorted(CASES_2D))
+def test_half_list_image_function_equals_the_engine(case):
+    """pyworkflow.arrays.model.image_function (one image on the half list with segment
+    sums: the minimum action method's drift) equals the engine's batch (the slot table
+    of the full list), which equals LAMMPS: every image's F_h, F^C, -R v and mu to 1e-12,
+    in 2D (every pair case) and 3D."""
+    import jax
+    import jax.numpy as jnp
+
+    from pyworkflow.arrays import model
+
+    for box in (BOX2, BOX3) if case == "tapered-penalty-friction" else (BOX2,):
+        x = square_lattice(box, 0.5)
+        M, P = _states(box, x, 2, 13)
+        eng = ArrayEngine(box, x, CASES_2D[case], masses=M[0], device="cpu")
+        fr = eng.evaluate_images(M, P, want_mu=True)
+        one = jax.jit(model.image_function(eng.physics, eng.n))
+        for k in range(2):
+            F, fc, ff, mu, _ = (np.asarray(a) for a in one(jnp.asarray(M[k]), jnp.asarray(P[k]),
+                                                           *eng._geom, eng.stabilize))
+            assert abs(F - fr.free_energy[k]) <= TOL * abs(F)
+            for a, b in ((fc, fr.fc[k]), (ff, fr.ff[k]), (mu, fr.mu[k])):
+                assert np.abs(a - b).max() <= TOL * max(np.abs(b).max(), 1e-300)
 
 
 def test_device_choice_falls_back_to_cpu_with_one_notice():

@@ -13,13 +13,15 @@ from_lammps`, so both engines see the same pairs), the penalty eps and, with a
 ``[shear]`` table, the forcing per unit mass phi_i and the acceleration a_i of ``fix
 shear/forcing`` (linear in the masses at fixed positions: F^ext_i = m_i a_i,
 U^ext = sum m_i phi_i, as :class:`MultiImageEngine` applies it); the session is then
-closed.  Each call then evaluates every image with :func:`pyworkflow.arrays.model.
-make_batch` on the chosen device.
+closed.  Each call then evaluates the images with :func:`pyworkflow.arrays.model.
+make_batch` (the pair sums over the slot table of the full pair list, no scatter) on the
+chosen device: on the CPU one image per compiled call (one compilation per engine for
+any number of images, and an image's bits do not depend on the others in its call: the
+same on any number of ranks), on a GPU all images in one call.
 
 ``path.device`` (:func:`resolve_device`): "cpu", "gpu", or "auto" (a GPU when JAX sees
 one, else the CPU); "gpu" or "auto" without a visible GPU run on the CPU with a one-line
-notice.  On the CPU the segment sums run in a fixed order (same bits run to run); on a
-GPU XLA's scatter-add uses atomics, whose order is not fixed (equal to round-off).
+notice.  The sums over slots run in a fixed order on either (same bits run to run).
 
 :func:`make_engine` is the one factory of every engine kind (``path.engine``): the
 LAMMPS ones from :func:`pyworkflow.lammps.engine.make_engine`, "array" here (under
@@ -75,7 +77,7 @@ class ArrayEngine:
                  comm=None, notice=None):
         import jax
 
-        from pyworkflow.arrays.model import Physics, make_batch, pair_values
+        from pyworkflow.arrays.model import Physics, make_batch, pair_values, slot_values
         from pyworkflow.arrays.pairs import from_lammps
         from pyworkflow.runtime.parallel import SERIAL
 
@@ -105,10 +107,15 @@ class ArrayEngine:
         o = np.argsort(pg.i, kind="stable")  # segment sums over i with sorted indices
         put = lambda a: jax.device_put(a, self.device)  # noqa: E731
         geom = (put(pg.i[o]), put(pg.j[o]), put(pg.dx[o]))
+        # the half list (image_function's, the minimum action method's) and, for the
+        # batch, its slot table (the full list, images the minor axis: no scatter)
         self._geom = geom + tuple(pair_values(self.physics, n, *geom))  # W, g1, g2, n_i
-        # CPU: the images one after the other inside the compiled call (lax.map: the
-        # temporaries of one image, measured 6x less memory and as fast); GPU: all at once
-        self._batch = make_batch(self.physics, n, sequential=self.device.platform == "cpu")
+        slots = slot_values(*(np.asarray(a) for a in self._geom[:6]), n)
+        self._slots = tuple(put(a) for a in slots) + (self._geom[6],)
+        self._batch = make_batch(self.physics, n)
+        # CPU: one image per call (as fast per image as 16 at once, measured; one
+        # compilation for every K; bits independent of the block); GPU: all images
+        self._chunk = 1 if self.device.platform == "cpu" else None
         self.calls = 0
         self.lammps_time = 0.0  # wall seconds in the array evaluations (the engine role's name)
         self.ctx = SERIAL
@@ -127,9 +134,12 @@ class ArrayEngine:
         P = np.ascontiguousarray(P, dtype=float)
         K = len(M)
         t = time.perf_counter()
-        out = self._batch(jax.device_put(M, self.device), jax.device_put(P, self.device),
-                          *self._geom, float(self._eps))
-        F, fc, ff, mu, rng = (np.array(a) for a in jax.block_until_ready(out))
+        c = max(K, 1) if self._chunk is None else self._chunk
+        put = lambda a: jax.device_put(a, self.device)  # noqa: E731
+        outs = [self._batch(put(M[k: k + c]), put(P[k: k + c]), *self._slots, float(self._eps))
+                for k in range(0, max(K, 1), c)]  # dispatched asynchronously, then gathered
+        F, fc, ff, mu, rng = (np.concatenate([np.asarray(o[f]) for o in outs]) if len(outs) != 1
+                              else np.array(outs[0][f]) for f in range(5))
         self.lammps_time += time.perf_counter() - t
         self.calls += K
         self._check_densities(rng)
@@ -171,7 +181,7 @@ class ArrayEngine:
         self._eps = float(eps)
 
     def close(self):
-        self._geom = None
+        self._geom = self._slots = None
 
 
 class DistributedArrayEngine(DistributedEngine):

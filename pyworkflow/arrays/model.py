@@ -17,10 +17,14 @@ pair_sph_korteweg.md):
   gamma_ij = m_i m_j g1 / (rho_i rho_j) (eta_i + eta_j)/2, alpha = 1, beta = d + 2,
   eta(rho) linear between (r1, eta_v) and (r2, eta_l), never below min(eta_v, eta_l).
 
-Two forms.  :func:`make_batch` (the engine's): the style's two passes with the kernel
-values of the fixed pairs computed once (:func:`pair_values`), for K images at once
-(``vmap``): masses (K, N), momenta (K, N, d) -> F_h (K,), F^C (K, N, d), -R v (K, N, d),
-mu (K, N), min rho (K,).  :func:`energy_function`: F_h itself as a function of the
+Three forms.  :func:`make_batch` (the engine's): the style's two passes with the kernel
+values of the fixed pairs computed once (:func:`pair_values`), for K images at once on
+the full pair list's slot table (:func:`slot_values`; images the minor axis, sums over
+slots, no scatter): masses (K, N), momenta (K, N, d) -> F_h (K,), F^C (K, N, d), -R v
+(K, N, d), mu (K, N), min and max rho (K, 2).  :func:`image_function`: the same
+arithmetic (the shared per-atom and per-pair functions) for one image on the half list
+with segment sums, differentiable (the minimum action method's drift).
+:func:`energy_function`: F_h itself as a function of the
 masses and the pair displacements dx_p = x_i - x_j, whose reverse-mode derivatives
 (:func:`autodiff_forces`) are the independent check of the explicit forces, and whose
 JVPs/VJPs are there for methods that need exact derivatives (gMAM).  Everything is
@@ -215,47 +219,116 @@ def autodiff_forces(ph: Physics, n: int):
     return jax.jit(forces)
 
 
-def friction_functions(ph: Physics, n: int):
-    """The pair friction of the style (doc "Friction"), for N = ``n`` atoms:
-    ``gamma(m, rho, I, J, g1)`` the pair coefficients m_i m_j g1 / (rho_i rho_j)
-    (eta_i + eta_j)/2 (Pn,), eta(rho) linear between (r1, eta_v) and (r2, eta_l) and never
-    below min(eta_v, eta_l); ``force(gam, v, I, J, dx)`` = -R v (N, d) for velocities v
-    (N, d) (alpha = 1, beta = d + 2; I sorted).  Shared by :func:`image_function` and
-    the minimum action method's noise metric (pyworkflow.path.mam_fluid)."""
+def eta_function(ph: Physics):
+    """eta(rho): linear between (r1, eta_v) and (r2, eta_l), never below min(eta_v, eta_l)."""
     (ev, el), (r1, r2) = ph.eta, ph.etarho
+
+    def eta(rho):
+        return jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
+
+    return eta
+
+
+def pair_gamma(mi, mj, ri, rj, ei, ej, g1):
+    """The friction coefficient of a pair: m_i m_j g1 / (rho_i rho_j) (eta_i + eta_j)/2."""
+    return mi * mj * g1 / (ri * rj) * 0.5 * (ei + ej)
+
+
+def pair_friction(ph: Physics, gam, vij, dx, rsq):
+    """-gamma [alpha v_ij + beta e_ij (e_ij . v_ij)] of a pair on its atom i (alpha = 1,
+    beta = d + 2; on j the opposite), as a list of d components; ``vij``, ``dx``: lists
+    of d components (v_i - v_j, x_i - x_j), ``rsq`` = |x_i - x_j|^2."""
+    evr = sum(x * v for x, v in zip(dx, vij)) / rsq
+    return [-gam * (v + (ph.dim + 2.0) * evr * x) for x, v in zip(dx, vij)]
+
+
+def friction_functions(ph: Physics, n: int):
+    """The pair friction of the style (doc "Friction") on the half list, for N = ``n``
+    atoms: ``gamma(m, rho, I, J, g1)`` the pair coefficients (:func:`pair_gamma`) (Pn,);
+    ``force(gam, v, I, J, dx)`` = -R v (N, d) for velocities v (N, d) (:func:`pair_friction`;
+    I sorted).  Used by :func:`image_function` and the minimum action method's noise
+    metric (pyworkflow.path.mam_fluid); the engine's batch (:func:`make_batch`) applies
+    the same :func:`pair_gamma` and :func:`pair_friction` on its slot table."""
+    eta_of = eta_function(ph)
     seg = jax.ops.segment_sum
 
     def gamma(m, rho, I, J, g1):
-        eta = jnp.maximum(ev + (el - ev) * (rho - r1) / (r2 - r1), min(ev, el))
-        return m[I] * m[J] * g1 / (rho[I] * rho[J]) * 0.5 * (eta[I] + eta[J])
+        eta = eta_of(rho)
+        return pair_gamma(m[I], m[J], rho[I], rho[J], eta[I], eta[J], g1)
 
     def force(gam, v, I, J, dx):
         vij = v[I] - v[J]
-        evr = jnp.sum(dx * vij, axis=1) / jnp.sum(dx * dx, axis=1)
-        fd = -gam[:, None] * (vij + (ph.dim + 2.0) * evr[:, None] * dx)
+        fd = jnp.stack(pair_friction(ph, gam, [vij[:, a] for a in range(ph.dim)],
+                                     [dx[:, a] for a in range(ph.dim)],
+                                     jnp.sum(dx * dx, axis=1)), axis=1)
         ff = seg(fd, I, n, indices_are_sorted=True) - seg(fd, J, n)
         return ff
 
     return gamma, force
 
 
-def image_function(ph: Physics, n: int):
-    """One image's evaluation (not compiled; differentiable: the minimum action method
-    takes its vector-Jacobian products): ``one(m, p, I, J, DX, W, G1, G2, ND, eps)`` with
-    m (N,), p (N, d) -> (F_h, F^C (N, d), -R v (N, d), mu (N,), (min rho, max rho)); the
-    engine's batch of :func:`make_batch` maps it over K images.  Arguments: masses, momenta, the pair list I, J (Pn,), DX (Pn, d), the fixed kernel values W, G1, G2
-    (Pn,) and number densities ND (N,) of :func:`pair_values`, and the penalty eps ->
-    (F_h (K,), F^C (K, N, d), -R v (K, N, d), mu (K, N), (min_i rho_i, max_i rho_i) (K, 2)).
-
-    Pass 1: rho_i, g_i; coefficients a_i = m_i (p_i - kappa |g_i|^2/2)/rho_i^2 - eps D_i/n_i,
-    h_i = kappa m_i g_i/rho_i, b_i = eps (D_i/n_i)(m_i - D_i/(2 n_i)); pass 2, per pair
-    with u = m_j h_i - m_i h_j: F^C on i = [g1 (a_i m_j + a_j m_i + b_i + b_j) - g2 r.u] r
-    + g1 u (on j the opposite), mu_i = (f_i + kappa |g_i|^2/2)/rho_i + eps D_i + a_i W(0)
-    + sum_j [a_j W_ij + g1 h_j.r_ij] (+ the j side, a_i W - g1 h_i.r); the exact
-    derivatives of F_h (checked against :func:`autodiff_forces` in the tests)."""
-    w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
+def atom_function(ph: Physics):
+    """The per-atom step between the two passes: ``atoms(m, rho, g, nd, eps)`` with g a
+    list of d components (each of m's shape; nd broadcast to it) -> (a, h (list of d),
+    b, mu_dir, e): a_i = m_i (p_i - kappa |g_i|^2/2)/rho_i^2 - eps D_i/n_i,
+    h_i = kappa m_i g_i/rho_i, b_i = eps (D_i/n_i)(m_i - D_i/(2 n_i)), the direct part of
+    mu, (f_i + kappa |g_i|^2/2)/rho_i + eps D_i, and the energy per atom
+    e_i = m_i (f_i + kappa |g_i|^2/2)/rho_i + (eps/2) D_i^2/n_i (F_h = sum_i e_i)."""
     f_of, df_of = bulk_f(ph.fe)
     kappa, pb = ph.kappa, ph.pb
+
+    def atoms(m, rho, g, nd, eps):
+        gg = sum(c * c for c in g)
+        f = f_of(rho) - pb
+        pr = rho * df_of(rho) - f
+        ir = 1.0 / rho
+        a = m * (pr - 0.5 * kappa * gg) * ir * ir
+        km = kappa * m * ir
+        h = [km * c for c in g]
+        mudir = (f + 0.5 * kappa * gg) * ir
+        D = m * nd - rho
+        Dn = D / nd
+        a = a - eps * Dn
+        b = eps * Dn * (m - 0.5 * Dn)
+        e = m * mudir + 0.5 * eps * D * Dn
+        return a, h, b, mudir + eps * D, e
+
+    return atoms
+
+
+def pair_force(g1, g2, dx, mi, mj, ai, aj, bi, bj, hi, hj):
+    """F^C of a pair on its atom i (on j the opposite), d components: with
+    u = m_j h_i - m_i h_j, [g1 (a_i m_j + a_j m_i + b_i + b_j) - g2 r.u] r + g1 u
+    (``dx``, ``hi``, ``hj``: lists of d components)."""
+    u = [mj * x - mi * y for x, y in zip(hi, hj)]
+    cr = g1 * (ai * mj + aj * mi + bi + bj) - g2 * sum(x * y for x, y in zip(dx, u))
+    return [cr * x + g1 * y for x, y in zip(dx, u)]
+
+
+def pair_mu(w, g1, aj, hj, dx):
+    """A pair's term in mu_i: a_j W_ij + g1 h_j.r_ij (mu_j's: the same with i, j
+    swapped and -r_ij)."""
+    return aj * w + g1 * sum(x * y for x, y in zip(hj, dx))
+
+
+def image_function(ph: Physics, n: int):
+    """One image's evaluation on the half list (not compiled; differentiable: the minimum
+    action method takes its vector-Jacobian products): ``one(m, p, I, J, DX, W, G1, G2,
+    ND, eps)`` with m (N,), p (N, d) -> (F_h, F^C (N, d), -R v (N, d), mu (N,), (min rho,
+    max rho)).  Arguments: masses, momenta, the pair list I, J (Pn,), DX (Pn, d), the
+    fixed kernel values W, G1, G2 (Pn,) and number densities ND (N,) of
+    :func:`pair_values`, and the penalty eps.  The engine's batch (:func:`make_batch`) is
+    the same arithmetic (:func:`atom_function`, :func:`pair_force`, :func:`pair_mu`, the
+    friction's :func:`pair_gamma`, :func:`pair_friction`) on the slot table; the two agree
+    to round-off (tested).
+
+    Pass 1: rho_i, g_i; the coefficients a_i, h_i, b_i (:func:`atom_function`); pass 2,
+    per pair: F^C (:func:`pair_force`), mu_i = (f_i + kappa |g_i|^2/2)/rho_i + eps D_i
+    + a_i W(0) + sum_j [a_j W_ij + g1 h_j.r_ij] (+ the j side, a_i W - g1 h_i.r); the
+    exact derivatives of F_h (checked against :func:`autodiff_forces` in the tests)."""
+    w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
+    atoms = atom_function(ph)
+    d = ph.dim
     seg = jax.ops.segment_sum
 
     def segI(x, I):
@@ -269,26 +342,15 @@ def image_function(ph: Physics, n: int):
         rho = m * w0 + segI(mj * w, I) + seg(mi * w, J, n)
         gw = -g1[:, None] * dx  # grad W(r_i - r_j)
         g = segI(mj[:, None] * gw, I) - seg(mi[:, None] * gw, J, n)
-        gg = jnp.sum(g * g, axis=1)
-        f = f_of(rho) - pb
-        pr = rho * df_of(rho) - f
-        ir = 1.0 / rho
-        a = m * (pr - 0.5 * kappa * gg) * ir * ir
-        h = (kappa * m * ir)[:, None] * g
-        mudir = (f + 0.5 * kappa * gg) * ir
-        D = m * nd - rho
-        Dn = D / nd
-        a = a - eps * Dn
-        b = eps * Dn * (m - 0.5 * Dn)
-        F = jnp.sum(m * mudir + 0.5 * eps * D * Dn)
-        mudir = mudir + eps * D
-        ai, aj, hi, hj = a[I], a[J], h[I], h[J]
-        u = mj[:, None] * hi - mi[:, None] * hj
-        cr = g1 * (ai * mj + aj * mi + b[I] + b[J]) - g2 * jnp.sum(dx * u, axis=1)
-        fp = cr[:, None] * dx + g1[:, None] * u
+        a, h, b, mudir, e = atoms(m, rho, [g[:, c] for c in range(d)], nd, eps)
+        F = jnp.sum(e)
+        X = [dx[:, c] for c in range(d)]
+        ai, aj = a[I], a[J]
+        hi, hj = [c[I] for c in h], [c[J] for c in h]
+        fp = jnp.stack(pair_force(g1, g2, X, mi, mj, ai, aj, b[I], b[J], hi, hj), axis=1)
         fc = segI(fp, I) - seg(fp, J, n)
-        mu = (mudir + a * w0 + segI(aj * w + g1 * jnp.sum(hj * dx, axis=1), I)
-              + seg(ai * w - g1 * jnp.sum(hi * dx, axis=1), J, n))
+        mu = (mudir + a * w0 + segI(pair_mu(w, g1, aj, hj, X), I)
+              + seg(pair_mu(w, g1, ai, hi, [-x for x in X]), J, n))
         if ph.eta is None:
             ff = jnp.zeros_like(fc)
         else:
@@ -298,20 +360,86 @@ def image_function(ph: Physics, n: int):
     return one
 
 
+def slot_values(I, J, DX, W, G1, G2, n: int):
+    """The engine's slot table (:func:`pyworkflow.arrays.pairs.slot_table`) of the half
+    list's pairs and fixed kernel values (numpy, from :func:`pair_values`): ``NB`` (S, N)
+    int32, ``DXS`` (S, d, N) = x_a - x_b, ``WS``, ``G1S``, ``G2S`` (S, N); an empty slot
+    has W = g1 = g2 = 0 and r = (1, 0, ..) (every pair term of it zero, none divided by
+    zero)."""
+    import numpy as np
+
+    from pyworkflow.arrays.pairs import slot_table
+
+    pair, side, nb = slot_table(I, J, n)
+    full = pair >= 0
+    at = np.where(full, pair, 0)
+    DX = np.asarray(DX)
+    dxs = np.where(full[..., None], side[..., None] * DX[at], 0.0)
+    dxs[..., 0][~full] = 1.0
+    vals = [np.where(full, np.asarray(v)[at], 0.0) for v in (W, G1, G2)]
+    return (nb, np.ascontiguousarray(dxs.transpose(0, 2, 1))) + tuple(vals)
+
+
 @functools.lru_cache(maxsize=16)
-def make_batch(ph: Physics, n: int, sequential: bool = False):
-    """The jitted evaluation of K images for N = ``n`` atoms: :func:`image_function`
-    mapped over the images, ``batch(M, P, I, J, DX, W, G1, G2, ND, eps)`` with M (K, N),
+def make_batch(ph: Physics, n: int):
+    """The jitted evaluation of K images for N = ``n`` atoms on the slot table
+    (:func:`slot_values`): ``batch(M, P, NB, DXS, WS, G1S, G2S, ND, eps)`` with M (K, N),
     P (K, N, d) -> (F_h (K,), F^C (K, N, d), -R v (K, N, d), mu (K, N), (min, max rho)
     (K, 2)).  Cached by (physics, N): engines of the same system share one compiled
-    function per K.  ``sequential``: the K images one after the other inside the call
-    (``lax.map``: the temporaries of one image; the CPU's choice), else all at once
-    (``vmap``: the GPU's)."""
-    one = image_function(ph, n)
+    function per K.
 
-    def batch(M, P, *geom):
-        if sequential:  # one image after the other inside XLA: temporaries of one image
-            return jax.lax.map(lambda mp: one(mp[0], mp[1], *geom), (M, P))
-        return jax.vmap(one, in_axes=(0, 0) + (None,) * 8)(M, P, *geom)
+    The images are the minor axis of every per-atom array ((N, K): one gather of atom
+    b's row serves all images) and the pair sums run over the S slots of the full list
+    (``lax.scan``: slot s adds atom a's s-th pair term to a's sum, for all atoms and
+    images at once), the style's two passes with the arithmetic of :func:`image_function`;
+    no scatter, so the sums run in a fixed order on any device, and the temporaries are
+    a few (N, K) arrays (memory flat per particle-image)."""
+    w0 = kernel_functions(ph.dim, ph.sigma, ph.cutoff, ph.tapered)[3]
+    atoms = atom_function(ph)
+    d = ph.dim
+    friction = ph.eta is not None
+    if friction:
+        eta_of = eta_function(ph)
+
+    def batch(M, P, NB, DXS, WS, G1S, G2S, ND, eps):
+        m = M.T  # (N, K)
+        zero = jnp.zeros_like(m)
+
+        def pass1(carry, slot):
+            rho, g = carry
+            nb, dx, w, g1 = slot  # (N,), (d, N), (N,), (N,)
+            mj = m[nb]
+            rho = rho + w[:, None] * mj
+            g = tuple(c - (g1 * x)[:, None] * mj for c, x in zip(g, dx))  # grad W = -g1 r
+            return (rho, g), None
+
+        (rho, g), _ = jax.lax.scan(pass1, (m * w0, (zero,) * d), (NB, DXS, WS, G1S))
+        a, h, b, mudir, e = atoms(m, rho, list(g), ND[:, None], eps)
+        if friction:
+            eta = eta_of(rho)
+            v = [P[:, :, c].T / m for c in range(d)]
+
+        def pass2(carry, slot):
+            fc, mu, ff = carry
+            nb, dx, w, g1, g2 = slot
+            X = [x[:, None] for x in dx]
+            w, g1, g2 = w[:, None], g1[:, None], g2[:, None]
+            mj, aj, bj = m[nb], a[nb], b[nb]
+            hj = [c[nb] for c in h]
+            fp = pair_force(g1, g2, X, m, mj, a, aj, b, bj, h, hj)
+            fc = tuple(c + f for c, f in zip(fc, fp))
+            mu = mu + pair_mu(w, g1, aj, hj, X)
+            if friction:
+                gam = pair_gamma(m, mj, rho, rho[nb], eta, eta[nb], g1)
+                vij = [c - c[nb] for c in v]
+                fd = pair_friction(ph, gam, vij, X, sum(x * x for x in X))
+                ff = tuple(c + f for c, f in zip(ff, fd))
+            return (fc, mu, ff), None
+
+        init = ((zero,) * d, mudir + a * w0, (zero,) * d)
+        (fc, mu, ff), _ = jax.lax.scan(pass2, init, (NB, DXS, WS, G1S, G2S))
+        return (jnp.sum(e, axis=0), jnp.stack([c.T for c in fc], axis=2),
+                jnp.stack([c.T for c in ff], axis=2), mu.T,
+                jnp.stack([jnp.min(rho, axis=0), jnp.max(rho, axis=0)], axis=1))
 
     return jax.jit(batch)

@@ -11,6 +11,11 @@ the neighbor list.  Shapes: i, j (P,) int32; dx (P, d) float64.
 (its neighbor list built); :func:`from_kdtree` builds the same set of pairs with
 scipy's cKDTree and the minimum image (the independent check of the tests; its
 order and last bits of dx may differ).
+
+:func:`slot_table` lays the half list out as the full list (every pair from both of its
+atoms) in a slot-major neighbor table, the layout of the engine's batched evaluation
+(:func:`pyworkflow.arrays.model.make_batch`): per-atom sums become sums over slots of
+gathered rows, with no scatter.
 """
 
 from __future__ import annotations
@@ -97,3 +102,32 @@ def from_kdtree(box, positions, cutoff: float) -> PairGeometry:
     dx -= box * np.round(dx / box)
     keep = np.einsum("ij,ij->i", dx, dx) < cutoff * cutoff
     return PairGeometry(i[keep].astype(np.int32), j[keep].astype(np.int32), dx[keep], len(x))
+
+
+def slot_table(i, j, n: int):
+    """The full pair list of a half list (i, j) (P,) of ``n`` atoms as a slot-major
+    neighbor table of S = the largest number of pairs of an atom slots: ``pair`` (S, n)
+    the index into the half list of atom a's s-th pair (-1: an empty slot), ``side``
+    (S, n) +1 where atom a is the pair's i, -1 where it is its j (x_a - x_b = side dx),
+    ``nb`` (S, n) int32 the other atom b (a itself in an empty slot).  Atom a's pairs
+    fill its first slots in a fixed order (those where it is i, then where it is j, each
+    in half-list order), so that the sums over slots run in the same order every call.
+    A pair of an atom with its own periodic image (i == j) takes two slots of that atom,
+    as it enters both sides of a half-list sum."""
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    npair = len(i)
+    row = np.concatenate([i, j])  # the full list: each pair from its i, then from its j
+    o = np.argsort(row, kind="stable")
+    row = row[o]
+    count = np.bincount(row, minlength=n)
+    S = int(count.max()) if npair else 0
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(2 * npair) - start[row]
+    pair = np.full((S, n), -1, dtype=np.int64)
+    side = np.ones((S, n))
+    nb = np.broadcast_to(np.arange(n, dtype=np.int32), (S, n)).copy()
+    pair[slot, row] = o % npair
+    side[slot, row] = np.where(o < npair, 1.0, -1.0)
+    nb[slot, row] = np.concatenate([j, i])[o]
+    return pair, side, nb
