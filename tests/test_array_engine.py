@@ -172,18 +172,35 @@ def test_array_engine_is_deterministic():
         assert np.array_equal(getattr(r[0], k), getattr(r[2], k)), k
 
 
-def test_an_image_does_not_depend_on_the_images_beside_it():
+@pytest.mark.parametrize("large", [False, True])
+def test_an_image_does_not_depend_on_the_images_beside_it(large, monkeypatch):
     """On the CPU an image's bits do not depend on how many images its call holds nor on
-    its place among them (one image per compiled call): what makes the path under
-    mpirun, whose ranks evaluate blocks of other sizes, the serial one bit for bit."""
+    its place among them (the images go through one compiled loop, a chunk of them per
+    step): what makes the path under mpirun, whose ranks evaluate blocks of other sizes,
+    the serial one bit for bit.  ``large``: the chunks of the systems above
+    CHUNK_ATOMS (several images per step, the last chunk padded), here on a small one;
+    they equal LAMMPS too."""
+    from pyworkflow.arrays import engine as E
+
+    if large:
+        monkeypatch.setattr(E, "CHUNK_ATOMS", 0)
     x = square_lattice(BOX2, 0.5)
     M, P = _states(BOX2, x, 6, 9)
     eng = ArrayEngine(BOX2, x, _pair(), device="cpu")
+    assert eng._chunk == (E.CHUNK_LARGE if large else E.CHUNK_SMALL)
     ref = eng.evaluate_images(M, P, True)
     for lo, hi in ((0, 1), (5, 6), (1, 4), (2, 6)):
         r = eng.evaluate_images(M[lo:hi], P[lo:hi], True)
         for k in ("free_energy", "fc", "ff", "mu"):
             assert np.array_equal(getattr(r, k), getattr(ref, k)[lo:hi]), (k, lo, hi)
+    if large:
+        lmp = MultiImageEngine(BOX2, x, _pair(), images=6)
+        try:
+            a = lmp.evaluate_images(M, P, True)
+        finally:
+            lmp.close()
+        for k in ("free_energy", "fc", "ff", "mu"):
+            _close(a, ref, k)
 
 
 @pytest.mark.parametrize("case", sorted(CASES_2D))

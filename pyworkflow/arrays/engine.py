@@ -64,6 +64,10 @@ def describe_device(choice: str = "auto") -> str:
     return f"array engine on {dev.platform} ({dev.device_kind})" + (f"; {note}" if note else "")
 
 
+CHUNK_ATOMS = 4000  # the CPU's images per loop step: CHUNK_SMALL up to this many atoms,
+CHUNK_SMALL, CHUNK_LARGE = 1, 4  # CHUNK_LARGE above (measured, see ArrayEngine)
+
+
 class ArrayEngine:
     """All images at once at fixed ``positions`` (N, d) in the periodic ``box``.
 
@@ -71,13 +75,15 @@ class ArrayEngine:
     yes; no noise); ``masses``: the set-up masses of the LAMMPS session (default 1);
     ``forcing``: a :class:`pyworkflow.config.scene.Shear` or None; ``device``: a
     ``path.device`` value; ``notice``: called with the fallback notice (default: said
-    on stderr).  Results: as :meth:`FixedEngine.evaluate_images` (numpy arrays)."""
+    on stderr); ``images``: the most images a call is expected to hold (the CPU loop's
+    first capacity, so that one compilation serves the run).  Results: as :meth:`FixedEngine.evaluate_images` (numpy arrays)."""
 
     def __init__(self, box, positions, pair, masses=None, forcing=None, device="auto",
-                 comm=None, notice=None):
+                 comm=None, notice=None, images=1):
         import jax
 
-        from pyworkflow.arrays.model import Physics, make_batch, pair_values, slot_values
+        from pyworkflow.arrays.model import (Physics, make_batch, make_chunked, pair_values,
+                                            slot_values)
         from pyworkflow.arrays.pairs import from_lammps
         from pyworkflow.runtime.parallel import SERIAL
 
@@ -109,13 +115,23 @@ class ArrayEngine:
         geom = (put(pg.i[o]), put(pg.j[o]), put(pg.dx[o]))
         # the half list (image_function's, the minimum action method's) and, for the
         # batch, its slot table (the full list, images the minor axis: no scatter)
-        self._geom = geom + tuple(pair_values(self.physics, n, *geom))  # W, g1, g2, n_i
+        # one compiled call (op by op it compiled each of its ~30 operations: 1.5 s)
+        values = jax.jit(pair_values, static_argnums=(0, 1))(self.physics, n, *geom)
+        self._geom = geom + tuple(values)  # W, g1, g2, n_i
         slots = slot_values(*(np.asarray(a) for a in self._geom[:6]), n)
         self._slots = tuple(put(a) for a in slots) + (self._geom[6],)
         self._batch = make_batch(self.physics, n)
-        # CPU: one image per call (as fast per image as 16 at once, measured; one
-        # compilation for every K; bits independent of the block); GPU: all images
-        self._chunk = 1 if self.device.platform == "cpu" else None
+        # CPU: the images `chunk` at a time in one compiled loop (make_chunked: one
+        # compilation for any number of images, an image's bits independent of its
+        # call); 1 image per step up to 4,000 atoms, 4 above (measured fastest, K = 16:
+        # 2,500 atoms 0.8x against 1.1x the pair style's time, 10,000 1.6x against 0.9x);
+        # GPU: all images in one call of the batch
+        if self.device.platform == "cpu":
+            self._chunk = CHUNK_SMALL if n <= CHUNK_ATOMS else CHUNK_LARGE
+            self._run = make_chunked(self.physics, n, self._chunk)
+        else:
+            self._chunk = None
+        self._capacity = int(images)  # the CPU loop's image capacity (grows if a call needs)
         self.calls = 0
         self.lammps_time = 0.0  # wall seconds in the array evaluations (the engine role's name)
         self.ctx = SERIAL
@@ -134,12 +150,20 @@ class ArrayEngine:
         P = np.ascontiguousarray(P, dtype=float)
         K = len(M)
         t = time.perf_counter()
-        c = max(K, 1) if self._chunk is None else self._chunk
-        put = lambda a: jax.device_put(a, self.device)  # noqa: E731
-        outs = [self._batch(put(M[k: k + c]), put(P[k: k + c]), *self._slots, float(self._eps))
-                for k in range(0, max(K, 1), c)]  # dispatched asynchronously, then gathered
-        F, fc, ff, mu, rng = (np.concatenate([np.asarray(o[f]) for o in outs]) if len(outs) != 1
-                              else np.array(outs[0][f]) for f in range(5))
+        args = (*self._slots, float(self._eps))
+        if self._chunk is None:  # GPU: all images at once
+            out = self._batch(jax.device_put(M, self.device), jax.device_put(P, self.device), *args)
+        else:  # CPU: chunks of images in one compiled loop, inputs padded to its capacity
+            c = self._chunk
+            count = -(-K // c)
+            if count * c > self._capacity:  # a larger capacity (compiles once more)
+                self._capacity = max(count * c, 2 * self._capacity)
+            self._capacity = -(-self._capacity // c) * c
+            Mp = np.ones((self._capacity,) + M.shape[1:])
+            Pp = np.zeros((self._capacity,) + P.shape[1:])
+            Mp[:K], Pp[:K] = M, P
+            out = self._run(Mp, Pp, count, *args)
+        F, fc, ff, mu, rng = (np.array(np.asarray(a)[:K]) for a in out)
         self.lammps_time += time.perf_counter() - t
         self.calls += K
         self._check_densities(rng)
@@ -210,5 +234,6 @@ def make_engine(scene, positions, ctx=None):
         comm = MPI.COMM_SELF
     m0 = np.full(len(positions), scene.fluid.rho_mean * scene.volume / len(positions))
     eng = ArrayEngine(scene.box, positions, pair_settings(scene), masses=m0,
-                      forcing=scene.shear, device=scene.path.device, comm=comm)
+                      forcing=scene.shear, device=scene.path.device, comm=comm,
+                      images=scene.path.images)
     return DistributedArrayEngine(ctx, eng) if ctx.parallel else eng

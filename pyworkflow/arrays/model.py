@@ -134,7 +134,12 @@ def kernel_functions(dim, sigma, rc, tapered):
             return fn(r), -0.5 * der(r) * t
 
         fn.defjvp(jvp)
-    return w, g1, g2, float(ceQ * r3(jnp.asarray(rc * rc * s2)))
+    x0 = rc * rc * s2  # W(0) in Python floats (usable inside a trace; no eager compilations)
+    s0 = 1.0
+    for k in range(20, 3, -1):
+        s0 = 1.0 + s0 * x0 / k
+    r30 = math.expm1(x0) - x0 - 0.5 * x0 * x0 if x0 >= 1.0 else x0 * x0 * x0 * (1.0 / 6.0) * s0
+    return w, g1, g2, float(ceQ * r30)
 
 
 def bulk_f(fe):
@@ -443,3 +448,31 @@ def make_batch(ph: Physics, n: int):
                 jnp.stack([jnp.min(rho, axis=0), jnp.max(rho, axis=0)], axis=1))
 
     return jax.jit(batch)
+
+
+@functools.lru_cache(maxsize=16)
+def make_chunked(ph: Physics, n: int, chunk: int):
+    """The CPU's evaluation: :func:`make_batch`'s batch applied to ``chunk`` images at a
+    time in a loop whose trip count is an argument: ``run(M, P, count, NB, DXS, WS, G1S,
+    G2S, ND, eps)`` with M (C, N), P (C, N, d) of a capacity C (a multiple of ``chunk``)
+    evaluates the first ``count`` chunks -> the batch's outputs with C rows (the rows
+    past count x chunk are zero).  One compilation per capacity serves any number of
+    images, and every chunk runs the same compiled loop body, so that an image's bits
+    do not depend on how many images its call holds nor on its place among them (the
+    same numbers on any number of MPI ranks)."""
+    batch = make_batch(ph, n)
+
+    def run(M, P, count, *geom):
+        C = M.shape[0]
+
+        def body(c, outs):
+            k = c * chunk
+            o = batch(jax.lax.dynamic_slice_in_dim(M, k, chunk),
+                      jax.lax.dynamic_slice_in_dim(P, k, chunk), *geom)
+            return tuple(jax.lax.dynamic_update_slice_in_dim(a, b, k, 0) for a, b in zip(outs, o))
+
+        zero = (jnp.zeros(C), jnp.zeros(P.shape), jnp.zeros(P.shape), jnp.zeros(M.shape),
+                jnp.zeros((C, 2)))
+        return jax.lax.fori_loop(0, count, body, zero)
+
+    return jax.jit(run)
