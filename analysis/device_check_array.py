@@ -5,8 +5,9 @@ For a 2D (N = 2,500) and a 3D (N = 4,096) lattice with random masses and momenta
 droplet, K = 8 images: the array engine on ``--device`` against the LAMMPS multi-image
 engine (1e-12 relative to the largest entry, as tests/test_array_engine.py on the CPU),
 and the array engine twice on the same input (bit for bit, or the largest difference:
-XLA's scatter-add on a GPU uses atomics; XLA_FLAGS=--xla_gpu_deterministic_ops=true
-makes it deterministic).  Prints one line per case; exit 1 if an equality fails.
+the engine's pair sums run over the slots of its table in a fixed order, without
+scatter-adds, so bit for bit is expected; the run with
+XLA_FLAGS=--xla_gpu_deterministic_ops=true is kept as a second check).  Prints one line per case; exit 1 if an equality fails.
 
 Usage: .venv/bin/python analysis/device_check_array.py [--device gpu]
 """
