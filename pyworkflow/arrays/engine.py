@@ -13,13 +13,15 @@ from_lammps`, so both engines see the same pairs), the penalty eps and, with a
 ``[shear]`` table, the forcing per unit mass phi_i and the acceleration a_i of ``fix
 shear/forcing`` (linear in the masses at fixed positions: F^ext_i = m_i a_i,
 U^ext = sum m_i phi_i, as :class:`MultiImageEngine` applies it); the session is then
-closed.  Each call then evaluates every image with :func:`pyworkflow.arrays.model.
-make_batch` on the chosen device.
+closed.  Each call then evaluates the images with :func:`pyworkflow.arrays.model.
+make_batch` (the pair sums over the slot table of the full pair list, no scatter) on the
+chosen device: on the CPU one image per compiled call (one compilation per engine for
+any number of images, and an image's bits do not depend on the others in its call: the
+same on any number of ranks), on a GPU all images in one call.
 
 ``path.device`` (:func:`resolve_device`): "cpu", "gpu", or "auto" (a GPU when JAX sees
 one, else the CPU); "gpu" or "auto" without a visible GPU run on the CPU with a one-line
-notice.  On the CPU the segment sums run in a fixed order (same bits run to run); on a
-GPU XLA's scatter-add uses atomics, whose order is not fixed (equal to round-off).
+notice.  The sums over slots run in a fixed order on either (same bits run to run).
 
 :func:`make_engine` is the one factory of every engine kind (``path.engine``): the
 LAMMPS ones from :func:`pyworkflow.lammps.engine.make_engine`, "array" here (under
@@ -62,6 +64,10 @@ def describe_device(choice: str = "auto") -> str:
     return f"array engine on {dev.platform} ({dev.device_kind})" + (f"; {note}" if note else "")
 
 
+CHUNK_ATOMS = 4000  # the CPU's images per loop step: CHUNK_SMALL up to this many atoms,
+CHUNK_SMALL, CHUNK_LARGE = 1, 4  # CHUNK_LARGE above (measured, see ArrayEngine)
+
+
 class ArrayEngine:
     """All images at once at fixed ``positions`` (N, d) in the periodic ``box``.
 
@@ -69,13 +75,15 @@ class ArrayEngine:
     yes; no noise); ``masses``: the set-up masses of the LAMMPS session (default 1);
     ``forcing``: a :class:`pyworkflow.config.scene.Shear` or None; ``device``: a
     ``path.device`` value; ``notice``: called with the fallback notice (default: said
-    on stderr).  Results: as :meth:`FixedEngine.evaluate_images` (numpy arrays)."""
+    on stderr); ``images``: the most images a call is expected to hold (the CPU loop's
+    first capacity, so that one compilation serves the run).  Results: as :meth:`FixedEngine.evaluate_images` (numpy arrays)."""
 
     def __init__(self, box, positions, pair, masses=None, forcing=None, device="auto",
-                 comm=None, notice=None):
+                 comm=None, notice=None, images=1):
         import jax
 
-        from pyworkflow.arrays.model import Physics, make_batch, pair_values
+        from pyworkflow.arrays.model import (Physics, make_batch, make_chunked, pair_values,
+                                            slot_values)
         from pyworkflow.arrays.pairs import from_lammps
         from pyworkflow.runtime.parallel import SERIAL
 
@@ -105,10 +113,25 @@ class ArrayEngine:
         o = np.argsort(pg.i, kind="stable")  # segment sums over i with sorted indices
         put = lambda a: jax.device_put(a, self.device)  # noqa: E731
         geom = (put(pg.i[o]), put(pg.j[o]), put(pg.dx[o]))
-        self._geom = geom + tuple(pair_values(self.physics, n, *geom))  # W, g1, g2, n_i
-        # CPU: the images one after the other inside the compiled call (lax.map: the
-        # temporaries of one image, measured 6x less memory and as fast); GPU: all at once
-        self._batch = make_batch(self.physics, n, sequential=self.device.platform == "cpu")
+        # the half list (image_function's, the minimum action method's) and, for the
+        # batch, its slot table (the full list, images the minor axis: no scatter)
+        # one compiled call (op by op it compiled each of its ~30 operations: 1.5 s)
+        values = jax.jit(pair_values, static_argnums=(0, 1))(self.physics, n, *geom)
+        self._geom = geom + tuple(values)  # W, g1, g2, n_i
+        slots = slot_values(*(np.asarray(a) for a in self._geom[:6]), n)
+        self._slots = tuple(put(a) for a in slots) + (self._geom[6],)
+        self._batch = make_batch(self.physics, n)
+        # CPU: the images `chunk` at a time in one compiled loop (make_chunked: one
+        # compilation for any number of images, an image's bits independent of its
+        # call); 1 image per step up to 4,000 atoms, 4 above (measured fastest, K = 16:
+        # 2,500 atoms 0.8x against 1.1x the pair style's time, 10,000 1.6x against 0.9x);
+        # GPU: all images in one call of the batch
+        if self.device.platform == "cpu":
+            self._chunk = CHUNK_SMALL if n <= CHUNK_ATOMS else CHUNK_LARGE
+            self._run = make_chunked(self.physics, n, self._chunk)
+        else:
+            self._chunk = None
+        self._capacity = int(images)  # the CPU loop's image capacity (grows if a call needs)
         self.calls = 0
         self.lammps_time = 0.0  # wall seconds in the array evaluations (the engine role's name)
         self.ctx = SERIAL
@@ -127,9 +150,20 @@ class ArrayEngine:
         P = np.ascontiguousarray(P, dtype=float)
         K = len(M)
         t = time.perf_counter()
-        out = self._batch(jax.device_put(M, self.device), jax.device_put(P, self.device),
-                          *self._geom, float(self._eps))
-        F, fc, ff, mu, rng = (np.array(a) for a in jax.block_until_ready(out))
+        args = (*self._slots, float(self._eps))
+        if self._chunk is None:  # GPU: all images at once
+            out = self._batch(jax.device_put(M, self.device), jax.device_put(P, self.device), *args)
+        else:  # CPU: chunks of images in one compiled loop, inputs padded to its capacity
+            c = self._chunk
+            count = -(-K // c)
+            if count * c > self._capacity:  # a larger capacity (compiles once more)
+                self._capacity = max(count * c, 2 * self._capacity)
+            self._capacity = -(-self._capacity // c) * c
+            Mp = np.ones((self._capacity,) + M.shape[1:])
+            Pp = np.zeros((self._capacity,) + P.shape[1:])
+            Mp[:K], Pp[:K] = M, P
+            out = self._run(Mp, Pp, count, *args)
+        F, fc, ff, mu, rng = (np.array(np.asarray(a)[:K]) for a in out)
         self.lammps_time += time.perf_counter() - t
         self.calls += K
         self._check_densities(rng)
@@ -171,7 +205,7 @@ class ArrayEngine:
         self._eps = float(eps)
 
     def close(self):
-        self._geom = None
+        self._geom = self._slots = None
 
 
 class DistributedArrayEngine(DistributedEngine):
@@ -200,5 +234,6 @@ def make_engine(scene, positions, ctx=None):
         comm = MPI.COMM_SELF
     m0 = np.full(len(positions), scene.fluid.rho_mean * scene.volume / len(positions))
     eng = ArrayEngine(scene.box, positions, pair_settings(scene), masses=m0,
-                      forcing=scene.shear, device=scene.path.device, comm=comm)
+                      forcing=scene.shear, device=scene.path.device, comm=comm,
+                      images=scene.path.images)
     return DistributedArrayEngine(ctx, eng) if ctx.parallel else eng
