@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """The constrained minimum action method on the fluid (issue 22): the tiny scene of
-tests/conftest.py at c = 0 (400 particles, 7 images, a gradient system, so the minimum
+tests/conftest.py at c = 0 (400 particles, 7 images by default, a gradient system, so the minimum
 action equals the barrier in the continuum limit), from the string's path, with two
 preconditioners of the momenta:
 
@@ -9,15 +9,40 @@ preconditioners of the momenta:
   images of the kinetic term (1/lambda) sum |dx|^2 / tau plus the friction term
   (lambda tau / m^2) |xbar|^2 (x = B^-1 P, the particle-noise coordinates).
 
-Printed per 100 L-BFGS iterations: S and S / barrier; at the end the segment durations,
-the segment actions, the segment lengths over their mean and H - H_A along the path.
-Measured (this machine, loaded): "images" creeps, 1.262, 1.251, ... 1.242 x barrier after
-600 iterations; "modal" falls below the barrier (0.30, 0.14 x after 100, 200), with one
-segment 4.3x the mean length and tau = 116 carrying the path from vapor to droplet: the
-free durations let the midpoint rule cross the barrier unseen.  The discretization
-needs an arc-length constraint before the fluid's numbers mean anything.
+Printed per round (``--inner`` L-BFGS iterations, 100): S and S / barrier (the string's
+barrier at that number of images), the longest segment in (m, P) over the mean; at the
+end the segment durations, the segment actions, the segment lengths over their mean and
+H - H_A along the path.  ``--quad``: the segments' quadrature (pyworkflow.path.mam.
+quadrature; 3 Gauss-Legendre nodes on each segment's admissible path, the default; 0 the
+former midpoint rule).
 
-    .venv/bin/python analysis/study_mam_fluid.py [images|modal] [rounds]     # ~1 min per round
+Measured before the quadrature (midpoint rule): "images" creeps, 1.262, 1.251, ... 1.242
+x barrier after 600 iterations; "modal" falls below the barrier (0.302, 0.139, 0.116 x
+after 100, 200, 300, remeasured with --quad 0), with one segment 4.3x the mean length
+and tau = 146 carrying the path from vapor (H - H_A = 0.009) to droplet (-0.30): the
+midpoint rule evaluates the drift at the segment's mean state only.
+
+Measured with 3 Gauss-Legendre nodes ("modal", this machine under a load of 5 on 2
+cores; S over 0.419181, the 7-image string's barrier, the brief's reference; the 13-image
+string stopped unconverged at 3000 iterations with barrier 0.409, the 25-image one
+converged with 0.419266):
+
+    images  iterations  S          S / 0.419181  longest / mean  wall
+    7       400         0.457137   1.0905        1.64            126 s
+    13      600         0.431096   1.0284        1.31            807 s
+    25      400         0.426893   1.0184        1.64            1403 s
+    7 (midpoint rule)   300   0.048756   0.1163   4.27           102 s
+
+none converged (S still falls by 1e-3 to 2e-3 relative per 100 iterations), every value
+above the barrier and falling with the images; the images sample the saddle (at 13:
+H - H_A = 0.4164, 0.4148 at images 4, 5, the action up to image 4 0.4229 >= 0.4164).
+The same rule on the double well across its saddle (tests/test_mam.py) converges from
+above: 1.0392, 1.0105, 1.0026, 1.0012, 1.0003 x at 5, 7, 13, 25, 49 images.
+
+    .venv/bin/python analysis/study_mam_fluid.py modal 4 --images 7      # ~1 min per round
+    .venv/bin/python analysis/study_mam_fluid.py modal 6 --images 13     # ~2.5 min per round
+    .venv/bin/python analysis/study_mam_fluid.py modal 6 --images 25     # ~5 min per round
+    .venv/bin/python analysis/study_mam_fluid.py modal 3 --images 7 --quad 0
 """
 
 from __future__ import annotations
@@ -92,13 +117,22 @@ class Modal:
 
 
 def main():
-    which = sys.argv[1] if len(sys.argv) > 1 else "images"
-    rounds = int(sys.argv[2]) if len(sys.argv) > 2 else 2
-    K = 7
+    import argparse
+    import time
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("which", nargs="?", default="images", choices=["images", "modal"])
+    ap.add_argument("rounds", nargs="?", type=int, default=2)
+    ap.add_argument("--images", type=int, default=7)
+    ap.add_argument("--quad", type=int, default=M.QUAD, help="Gauss points per segment (0: midpoint rule)")
+    ap.add_argument("--inner", type=int, default=100)
+    ap.add_argument("--stol", type=float, default=0.0, help="stop when S changes by less (relative) over a round")
+    args = ap.parse_args()
+    which, rounds, K = args.which, args.rounds, args.images
     sc = tiny_scene(images=K, engine='"array"')
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         st = driver.run_path(sc, os.path.join(tmp, "string.h5"), quiet=True)
-    print(f"string: {st.iteration} iterations, barrier {st.barrier:.6f} (energy)")
     su = setup(sc)
     fs = FluidSystem(su.flow)
     fs.reference(st.mass[0])
@@ -106,6 +140,10 @@ def main():
     pa = path_action(su.flow, st.mass, st.momentum)
     tau = np.where(np.isfinite(pa.dt) & (pa.dt > 0), pa.dt, 1.0)
     path = M.Path(M.integrate_q(st.mass[0], P0, tau, fs), P0, tau)
+    S_str = M.action(path, fs, args.quad)
+    print(f"string: {st.iteration} iterations, barrier {st.barrier:.6f} (energy), {K} images; "
+          f"its path's action (quad {args.quad}) {S_str / st.barrier:.4f} x barrier "
+          f"({time.perf_counter() - t0:.0f} s)", flush=True)
     if which == "modal":
         lam, V = np.linalg.eigh(fs.friction_matrix(st.mass[0]).toarray())
         null = lam < 1e-9 * lam.max()
@@ -113,16 +151,22 @@ def main():
         mbar = float(st.mass[0].mean())
         holder = [path]
         M.Preconditioner = lambda t, *a, **k: Modal(t, fs, holder[0].P[1:-1], V, lam, null, mbar)
+    t0, its, prev = time.perf_counter(), 0, None
     for r in range(rounds):
         if which == "modal":
             holder[0] = path
-        res = M.minimize_action(path, fs, qB=st.mass[-1], rounds=1, inner=100, mu=100.0, exact=True)
-        path = res.path
-        print(f"{which}: {100 * (r + 1)} iterations, S {res.S:.6f} = {res.S / st.barrier:.4f} x barrier",
-              flush=True)
-    dS = M.segment_actions(path, fs)[0]
-    X = np.hstack([path.Q, path.P])
-    dl = np.linalg.norm(np.diff(X, axis=0), axis=1)
+        res = M.minimize_action(path, fs, qB=st.mass[-1], rounds=1, inner=args.inner, mu=100.0,
+                                exact=True, quad=args.quad)
+        path, its = res.path, its + res.iterations
+        X = np.hstack([path.Q, path.P])
+        dl = np.linalg.norm(np.diff(X, axis=0), axis=1)
+        print(f"{which} quad {args.quad} K {K}: {its} iterations, S {res.S:.6f} = "
+              f"{res.S / st.barrier:.4f} x barrier, longest segment {dl.max() / dl.mean():.2f} x mean, "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+        if prev is not None and abs(res.S - prev) <= args.stol * abs(res.S):
+            break
+        prev = res.S
+    dS = M.segment_actions(path, fs, args.quad)[0]
     fr = su.flow.forces(path.Q, path.P.reshape(K, -1, fs.d))
     H = fr.free_energy + su.flow.kinetic(path.Q, path.P.reshape(K, -1, fs.d))
     print("tau (time):", np.round(path.tau, 2))

@@ -15,8 +15,8 @@ the fixed-position fields (DESIGN.md §8, issue 22), from the string's path.
    from it with the same numbers as an uninterrupted run.  Converged when the end
    condition holds to ``GAP_TOL``, the action changed by less than ``path.gmam_tol``
    (relative) over a round and no segment is longer than ``SPREAD_MAX`` times the mean
-   (:func:`segment_spread`: the free durations let a segment stretch across the barrier,
-   where the midpoint rule does not see it).
+   (:func:`segment_spread`: a stretched segment is under-resolved; the former midpoint
+   rule let one cross the barrier for free, the Gauss-Legendre rule charges it).
 
 The file (:mod:`pyworkflow.io.pathfile`) has method "gmam", ``action`` = S (energy; the
 rate is S / kT), ``images/time``, and in group ``mam``: ``action_string`` (the
@@ -24,7 +24,9 @@ string's path's action by :func:`pyworkflow.path.action.path_action`), ``crossin
 (the image from which the rest of the path adds less than 1e-3 of S: where the path has
 crossed into the basin of B; the quasi-potential barrier is the action up to it,
 attribute ``quasi_potential``), ``lam``, ``tau`` (the durations, (K-1,)), ``mu``,
-``gap``, ``rounds``.  ``barrier`` is
+``gap``, ``rounds``, ``quad`` (the segments' quadrature, :func:`pyworkflow.path.mam.
+quadrature`: 3 Gauss-Legendre nodes; a file without it was made with the midpoint rule,
+0, and resumes with it).  ``barrier`` is
 H at the highest image minus H at A along the minimum action path, as for the string.
 """
 
@@ -44,9 +46,9 @@ from pyworkflow.runtime.progress import root_bar, say, warn
 
 GAP_TOL = 1e-6  # |q_{K-1} - q_B| / |q_B - q_A| at convergence
 SPREAD_MAX = 3.0  # the longest segment (in (m, P)) against the mean at convergence: a
-# longer one is under-resolved, and the midpoint rule can cross the barrier in it nearly
-# for free (measured on the tiny scene at c = 0: a segment 4.3x the mean, tau = 116,
-# carried the path from vapor to droplet and the action fell to 0.14x the barrier)
+# longer one is under-resolved (with the former midpoint rule, measured on the tiny scene
+# at c = 0: a segment 4.3x the mean, tau = 116, carried the path from vapor to droplet
+# and the action fell to 0.14x the barrier; pyworkflow.path.mam.quadrature)
 CROSSING_REST = 1e-3  # the part of S the path after the crossing image may still add
 
 
@@ -118,6 +120,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
             lam, mu = np.array(old.mam["lam"]), float(old.mam["mu"])
             done, hist = int(old.mam["rounds"]), {k: list(v) for k, v in old.history.items()}
             S_string = float(old.mam["action_string"])
+            quad = int(old.mam.get("quad", 0))  # files before the quadrature: the midpoint rule
         else:
             pa = path_action(su.flow, st.mass, st.momentum)
             S_string = pa.S_uphill + pa.S_downhill
@@ -126,6 +129,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
             P0 = st.momentum.reshape(K, -1).copy()
             path = M.Path(M.integrate_q(st.mass[0], P0, tau, fs), P0, tau)
             lam, mu, done = None, 100.0, 0
+            quad = M.QUAD
             hist = {"residual": [], "barrier": [], "wall_time": []}
         qB = st.mass[-1]
         t0 = time.perf_counter() - (hist["wall_time"][-1] if hist["wall_time"] else 0.0)
@@ -136,7 +140,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         with SignalGuard(defer=True) as guard:
             while done < rounds:
                 r = M.minimize_action(path, fs, qB=qB, rounds=1, inner=scene.path.gmam_inner,
-                                      mu=mu, lam=lam)
+                                      mu=mu, lam=lam, quad=quad)
                 prev = hist["barrier"][-1] if hist["barrier"] else np.inf
                 path, lam, mu, done = r.path, r.lam, r.mu, done + 1
                 change = abs(r.S - prev) / max(abs(r.S), 1e-300)
@@ -146,7 +150,8 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
                 spread = segment_spread(path)
                 converged = (r.gap < GAP_TOL and change < scene.path.gmam_tol
                              and spread <= SPREAD_MAX)
-                state = _state(su, fs, st, scene, path, r, lam, mu, done, hist, S_string, converged)
+                state = _state(su, fs, st, scene, path, r, lam, mu, done, hist, S_string, converged,
+                               quad)
                 pathfile.write(out, state)
                 if bar is not None:
                     bar.update(1)
@@ -169,7 +174,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         su.close()
 
 
-def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converged):
+def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converged, quad):
     """The path file's state of a gMAM path (energies by the scene's flow)."""
     from pyworkflow.path import mam as M
 
@@ -180,7 +185,7 @@ def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converge
     ext = np.zeros(K) if fr.external is None else fr.external
     H = fr.free_energy + ext + kin
     k = int(np.argmax(H[1:-1])) + 1
-    dS = M.segment_actions(path, fs)[0]
+    dS = M.segment_actions(path, fs, quad)[0]
     kc = crossing(dS)
     return pathfile.PathState(
         mass=Mi.copy(), momentum=Pi.copy(), positions=su.positions, energy=H,
@@ -192,5 +197,5 @@ def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converge
         stabilize=su.engine.stabilize, action=float(np.sum(dS)), time=path.time,
         mam={"lam": np.asarray(lam, dtype=float), "tau": np.asarray(path.tau, dtype=float), "mu": float(mu), "gap": float(r.gap),
              "rounds": int(rounds), "action_string": float(S_string), "crossing": kc,
-             "quasi_potential": float(np.sum(dS[:kc]))},
+             "quasi_potential": float(np.sum(dS[:kc])), "quad": int(quad)},
         phase="final" if converged else "gmam")

@@ -15,35 +15,57 @@ of :mod:`pyworkflow.path.action`).  The geometric method of
 :mod:`pyworkflow.path.gmam` needs an invertible a; here a is degenerate and the time
 cannot be eliminated pointwise, so the path carries its durations.
 
-Discretization (midpoint rule): images x_0 .. x_{K-1}, segment durations tau_k > 0,
+Discretization: images x_0 .. x_{K-1}, segment durations tau_k > 0; on each segment the
+momenta are linear in time and the masses their exact integral (quadratic), so the
+piecewise path is admissible (dq/dt = C p at every instant) and
 
-    q_{k+1} - q_k = tau_k C pbar_k,   xi_k = (p_{k+1} - p_k) / tau_k - f(qbar_k, pbar_k),
-    S = (1/4) sum_k tau_k xi_k . a(qbar_k)^+ xi_k,
+    q_{k+1} - q_k = tau_k C pbar_k,   xi_k(s) = (p_{k+1} - p_k) / tau_k - f(q(s), p(s)),
+    S = (1/4) sum_k tau_k sum_i w_i xi_k(s_i) . a(q(s_i))^+ xi_k(s_i),
 
-bars the segment midpoints.  The unknowns are the interior momenta p_1 .. p_{K-2} and
-s_k = ln tau_k; the masses follow from the constraint, q_k = q_0 + sum_{j<k} tau_j C
-pbar_j, so every iterate satisfies the mass equation exactly, and the end condition
-q_{K-1} = q_B is kept by an augmented Lagrangian (or, ``exact=True``, built in: the last
-interior image's momentum takes the correction C^+ v that lands on q_B,
-:meth:`Problem.unpack_exact`; measured on the 4-D linear system: as accurate at 20 images
-in half the iterations, but 7x less accurate at 40 within 20,000 iterations, so the
-Lagrangian is the default).  Minimized by L-BFGS with the exact
-gradient of the discrete action (:func:`objective`; adjoint of the cumulative sum), the
-momenta preconditioned by the action's stiff part (:class:`Preconditioner`).  The
-durations are free, so the images place themselves (measured: arc lengths within
-0.04-5.5 of their mean on the linear test system); :func:`redistribute` (equal arc
-length between rounds, ``spread=True``) is available but measured worse there (the time
-interpolation perturbs the path more than the optimizer gains).  From a stable point
-the optimal path takes infinite time: the discrete path's total time is set by the
-resolution near that point, and the action converges from above as the images grow
-(measured on the damped oscillator: error 4.5e-3, 1.1e-3, 2.6e-4 at 20, 40, 80 images).
-The action has local minima for underdamped systems (paths that spiral fewer times):
-start from a good path (the fluid: the string's path, whose time comes from the mass
-equation).  Caution: nothing bounds a segment's length, and a long segment can cross a
-barrier where the midpoint rule does not see it (measured on the fluid at 7 images: a
-segment 4.3x the mean carried the path from vapor to droplet and S fell to 0.14x the
-barrier, analysis/study_mam_fluid.py); pyworkflow.path.gmam_run refuses to call such a
-path converged.
+with ``quad`` = 3 Gauss-Legendre nodes s_i per segment (the default, :data:`QUAD`,
+:func:`quadrature`): the discrete action is the Freidlin-Wentzell action of that
+admissible path up to the quadrature error (none for a linear drift and constant
+metric: degree 4 in s), so S is an upper bound of the quasi-potential at the path's
+end, and a segment is charged for everything it passes through.  ``quad = 0`` is the
+former midpoint rule, xi_k = dp_k / tau_k - f(qbar_k, pbar_k) at the mean state only.
+Why the midpoint rule was replaced: with the durations free it has a shortcut.  A
+segment that straddles a saddle evaluates the drift where it (nearly) vanishes, and its
+duration grows without bound at no cost (for a gradient system the midpoint rule's
+chain rule grad V(xbar) . dx = dV is exact only for a quadratic V).  Measured: the double
+well from one minimum across the saddle to the other (tests/test_mam.py: g = 2, barrier
+1/4) gives S = 0.0000 x the barrier at 7 and 13 images (one segment 5x, 10x the mean
+length); on the fluid's tiny scene at c = 0 S fell to 0.30, 0.14 x the barrier (one
+segment 4.3x the mean, tau = 116, from vapor to droplet).  With Gauss-Legendre (3
+nodes): the double well 1.039, 1.0105, 1.0026, 1.0012, 1.0003 x the barrier at 5, 7, 13,
+25, 49 images (2 nodes: 1.093, 1.018, 1.0026, 1.0007; 1 node on the admissible path
+takes the shortcut like the midpoint rule), and the fluid stays above its barrier and
+approaches it as the images grow: 1.090, 1.028, 1.018 x at 7, 13, 25 images after 400,
+600, 400 iterations, not yet converged (analysis/study_mam_fluid.py).  The price: 3 drift and
+metric evaluations per segment, and on the linear test systems, where the midpoint
+rule's chain rule is exact, a larger (but one-sided) error: the damped oscillator
+2.6e-4 above V at 20 images (midpoint rule 1.7e-9), the underdamped spiral 3.9e-3 at 40
+(1.1e-4), the 4-D linear system 1.9e-2, 5.8e-3 at 20, 40 (1.0e-2, 7.7e-4).
+
+The unknowns are the interior momenta p_1 .. p_{K-2} and s_k = ln tau_k; the masses
+follow from the constraint, q_k = q_0 + sum_{j<k} tau_j C pbar_j, so every iterate
+satisfies the mass equation exactly, and the end condition q_{K-1} = q_B is kept by an
+augmented Lagrangian (or, ``exact=True``, built in: the last interior image's momentum
+takes the correction C^+ v that lands on q_B, :meth:`Problem.unpack_exact`; measured on
+the 4-D linear system with the midpoint rule: as accurate at 20 images in half the
+iterations, but 7x less accurate at 40 within 20,000 iterations, so the Lagrangian is
+the default).  Minimized by L-BFGS with the exact gradient of the discrete action
+(:func:`objective`; the chain rule through the nodes' states and the adjoint of the
+cumulative sum), the momenta preconditioned by the action's stiff part
+(:class:`Preconditioner`).  The durations are free, so the images place themselves
+(measured: arc lengths within 0.04-5.5 of their mean on the linear test system);
+:func:`redistribute` (equal arc length between rounds, ``spread=True``) is available but
+measured worse there (the time interpolation perturbs the path more than the optimizer
+gains).  From a stable point the optimal path takes infinite time: the discrete path's
+total time is set by the resolution near that point.  The action has local minima for
+underdamped systems (paths that spiral fewer times): start from a good path (the
+fluid: the string's path, whose time comes from the mass equation).
+pyworkflow.path.gmam_run still refuses to call a path converged while a segment is
+longer than 3x the mean (under-resolved, whatever the rule).
 
 A :class:`System` provides the drift, its vector-Jacobian products, the linear map C
 and the metric solve; the systems with a known answer are in
@@ -131,19 +153,50 @@ def integrate_q(q0, P, tau, system: System):
     return np.concatenate([q0[None], q0[None] + np.cumsum(inc, axis=0)])
 
 
-def segment_actions(path: Path, system: System):
-    """(1/4) tau_k xi_k . a^+ xi_k per segment (K-1,), with xi (K-1, np) and
-    y = a^+ xi (K-1, np)."""
+QUAD = 3  # Gauss-Legendre points per segment (0: the midpoint rule at the mean state)
+
+
+def quadrature(quad: int = QUAD):
+    """The rule of one segment: nodes s (n,) in (0, 1), weights w (n,) (sum 1), and the
+    masses' coefficients alpha, beta (n,): at node s the state is p(s) = (1 - s) p_k +
+    s p_{k+1} and q(s) = q_k + tau_k C (alpha p_k + beta p_{k+1}).  ``quad`` >= 1: Gauss-
+    Legendre on the segment's own admissible path (p linear in time, so q quadratic,
+    alpha = s - s^2/2, beta = s^2/2: dq/dt = C p at every instant, and q(1) = q_{k+1});
+    ``quad`` = 0: the midpoint rule at the mean state (qbar, pbar) (alpha = beta = 1/4)."""
+    if quad == 0:
+        h = np.array([0.5])
+        return h, np.ones(1), np.array([0.25]), np.array([0.25])
+    x, w = np.polynomial.legendre.leggauss(int(quad))
+    s = 0.5 * (x + 1.0)
+    return s, 0.5 * w, s - 0.5 * s * s, 0.5 * s * s
+
+
+def _nodes(Q, P, tau, system: System, quad: int):
+    """The states at the quadrature nodes, (K-1, n, nq) and (K-1, n, np), and C p_k (K, nq)."""
+    s, w, al, be = quadrature(quad)
+    CP = system.C(P)
+    Qn = Q[:-1, None] + tau[:, None, None] * (al[None, :, None] * CP[:-1, None] + be[None, :, None] * CP[1:, None])
+    Pn = (1.0 - s)[None, :, None] * P[:-1, None] + s[None, :, None] * P[1:, None]
+    return Qn, Pn, CP
+
+
+def segment_actions(path: Path, system: System, quad: int = QUAD):
+    """(1/4) tau_k sum_i w_i xi_ki . a^+ xi_ki per segment (K-1,) (:func:`quadrature`),
+    with xi (K-1, n, np) and y = a^+ xi (K-1, n, np) at the nodes."""
     Q, P, tau = path.Q, path.P, path.tau
-    Qm, Pm = 0.5 * (Q[1:] + Q[:-1]), 0.5 * (P[1:] + P[:-1])
-    xi = np.diff(P, axis=0) / tau[:, None] - system.f(Qm, Pm)
-    y = system.solve(Qm, xi)
-    return 0.25 * tau * np.einsum("ki,ki->k", xi, y), xi, y
+    K1 = len(tau)
+    Qn, Pn, _ = _nodes(Q, P, tau, system, quad)
+    n = Qn.shape[1]
+    Qf, Pf = Qn.reshape(K1 * n, -1), Pn.reshape(K1 * n, -1)
+    xi = (np.diff(P, axis=0) / tau[:, None])[:, None] - system.f(Qf, Pf).reshape(K1, n, -1)
+    y = system.solve(Qf, xi.reshape(K1 * n, -1)).reshape(K1, n, -1)
+    w = quadrature(quad)[1]
+    return 0.25 * tau * np.einsum("kni,kni,n->k", xi, y, w), xi, y
 
 
-def action(path: Path, system: System) -> float:
+def action(path: Path, system: System, quad: int = QUAD) -> float:
     """The discrete action S of a path (units of eps)."""
-    return float(np.sum(segment_actions(path, system)[0]))
+    return float(np.sum(segment_actions(path, system, quad)[0]))
 
 
 @dataclass
@@ -166,6 +219,7 @@ class Problem:
 
     exact: bool = False  # the end masses by construction (unpack_exact) instead of the
     # augmented Lagrangian
+    quad: int = QUAD  # the segment's quadrature (:func:`quadrature`)
 
     def unpack(self, z) -> Path:
         if self.exact:
@@ -208,29 +262,42 @@ def objective(z, prob: Problem):
     sysm = prob.system
     path = prob.unpack(z)
     Q, P, tau = path.Q, path.P, path.tau
-    Qm, Pm = 0.5 * (Q[1:] + Q[:-1]), 0.5 * (P[1:] + P[:-1])
+    K1 = len(tau)
+    s, w, al, be = quadrature(prob.quad)
+    n = len(s)
+    Qn, Pn, CP = _nodes(Q, P, tau, sysm, prob.quad)
+    Qf, Pf = Qn.reshape(K1 * n, -1), Pn.reshape(K1 * n, -1)
     dP = np.diff(P, axis=0)
-    xi = dP / tau[:, None] - sysm.f(Qm, Pm)
-    y = sysm.solve(Qm, xi)
-    S = 0.25 * float(np.sum(tau * np.einsum("ki,ki->k", xi, y)))
+    xi = (dP / tau[:, None])[:, None] - sysm.f(Qf, Pf).reshape(K1, n, -1)
+    y = sysm.solve(Qf, xi.reshape(K1 * n, -1)).reshape(K1, n, -1)
+    e = np.einsum("kni,kni->kn", xi, y)  # xi . a^+ xi at each node
+    S = 0.25 * float(np.sum(tau * (e @ w)))
     g = Q[-1] - prob.qB
     L = S + float(prob.lam @ g) + 0.5 * prob.mu * float(g @ g)
     # d(xi^T a^+ xi) = 2 y . dxi - y^T da y
-    gJq, gJp = sysm.f_vjp(Qm, Pm, y)
-    gtau = 0.25 * np.einsum("ki,ki->k", xi, y) - 0.5 * np.einsum("ki,ki->k", y, dP) / tau
-    gdP = 0.5 * y  # d/d(dP_k)
-    gPm = -0.5 * tau[:, None] * gJp
-    gQm = -0.5 * tau[:, None] * gJq - 0.25 * tau[:, None] * sysm.quad_grad(Qm, y)
+    yf = y.reshape(K1 * n, -1)
+    gJq, gJp = sysm.f_vjp(Qf, Pf, yf)
+    qg = sysm.quad_grad(Qf, yf)
+    tw = (tau[:, None] * w[None, :])[:, :, None]  # tau_k w_i
+    gPn = -0.5 * tw * gJp.reshape(K1, n, -1)  # d/d p(s_i)
+    gQn = -0.5 * tw * gJq.reshape(K1, n, -1) - 0.25 * tw * qg.reshape(K1, n, -1)  # d/d q(s_i)
+    ybar = np.einsum("kni,n->ki", y, w)
+    gtau = 0.25 * (e @ w) - 0.5 * np.einsum("ki,ki->k", ybar, dP) / tau
+    gdP = 0.5 * ybar  # d/d(dP_k)
     gP = np.zeros_like(P)
-    gP[1:] += gdP + 0.5 * gPm
-    gP[:-1] += -gdP + 0.5 * gPm
+    gP[1:] += gdP + np.einsum("kni,n->ki", gPn, s)
+    gP[:-1] += -gdP + np.einsum("kni,n->ki", gPn, 1.0 - s)
+    # q(s_i) = q_k + tau_k C (alpha_i p_k + beta_i p_{k+1})
+    ga, gb = np.einsum("kni,n->ki", gQn, al), np.einsum("kni,n->ki", gQn, be)
+    gtau = gtau + np.einsum("ki,ki->k", ga, CP[:-1]) + np.einsum("ki,ki->k", gb, CP[1:])
+    gP[:-1] += tau[:, None] * sysm.CT(ga)
+    gP[1:] += tau[:, None] * sysm.CT(gb)
     gQ = np.zeros_like(Q)
-    gQ[1:] += 0.5 * gQm
-    gQ[:-1] += 0.5 * gQm
+    gQ[:-1] += gQn.sum(axis=1)
     gQ[-1] += prob.lam + prob.mu * g
     # q_k = q_0 + sum_{j<k} tau_j C pbar_j: segment j feeds every q_k with k > j
     H = np.cumsum(gQ[:0:-1], axis=0)[::-1]  # H_j = sum_{k>j} gQ_k, (K-1, nq)
-    gtau = gtau + np.einsum("ki,ki->k", H, sysm.C(Pm))
+    gtau = gtau + np.einsum("ki,ki->k", H, 0.5 * (CP[1:] + CP[:-1]))
     CH = tau[:, None] * sysm.CT(H)
     gP[1:] += 0.5 * CH
     gP[:-1] += 0.5 * CH
@@ -247,7 +314,8 @@ def objective_exact(z, prob: Problem):
     n = (K - 2) * npp
     path, v = prob.unpack_exact(z)
     P, tau = path.P, path.tau
-    free = Problem(sysm, prob.qA, prob.pA, prob.qB, prob.pB, K, lam=np.zeros_like(prob.qA), mu=0.0)
+    free = Problem(sysm, prob.qA, prob.pA, prob.qB, prob.pB, K, lam=np.zeros_like(prob.qA), mu=0.0,
+                   quad=prob.quad)
     S, g = objective(free.pack(path), free)
     gP = g[:n].reshape(K - 2, npp).copy()
     gtau = g[n:] / tau
@@ -411,13 +479,16 @@ def _objective_u(z, prob: Problem, pre: Preconditioner):
     if np.any(zp[n:] > 700.0):  # exp would overflow: a duration beyond any scale
         raise Infeasible("a segment duration overflowed")
     L, g = (objective_exact if prob.exact else objective)(zp, prob)
+    if not (np.isfinite(L) and np.all(np.isfinite(g))):  # an overflow far out on a line search
+        raise Infeasible("the action or its gradient is not finite")
     gu = pre.grad_u(g[:n].reshape(prob.K - 2, npp)).ravel()
     return L, np.concatenate([gu, g[n:]])
 
 
 def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inner: int = 300,
                     gtol: float = 1e-9, gap_tol: float = 1e-8, stol: float = 1e-10,
-                    mu: float = None, spread: bool = False, lam=None, exact: bool = False) -> Result:
+                    mu: float = None, spread: bool = False, lam=None, exact: bool = False,
+                    quad: int = QUAD) -> Result:
     """Minimize the discrete action from ``path0`` (its first and last momenta and its
     first masses stay; the last masses are held at ``qB``, default ``path0.Q[-1]``).
 
@@ -428,14 +499,15 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
     ``gap_tol`` and the action changed by less than ``stol`` (relative) over a round.  ``mu``: the
     initial penalty (default 10 S_0 / |q_B - q_A|^2); ``lam`` the initial multiplier
     (default 0): a run continued from a :class:`Result` passes its ``lam`` and ``mu``,
-    and gives the same numbers as one run with the rounds together."""
+    and gives the same numbers as one run with the rounds together.  ``quad``: the
+    segments' quadrature (:func:`quadrature`)."""
     qB = np.asarray(path0.Q[-1] if qB is None else qB, dtype=float)
     K = len(path0.P)
     span = max(float(np.linalg.norm(qB - path0.Q[0])), 1e-300)
-    S0 = max(abs(action(path0, system)), 1e-12)
+    S0 = max(abs(action(path0, system, quad)), 1e-12)
     prob = Problem(system, path0.Q[0].copy(), path0.P[0].copy(), qB, path0.P[-1].copy(), K,
                    mu=(10.0 * S0 / span**2) if mu is None else mu,
-                   lam=None if lam is None else np.array(lam, dtype=float), exact=exact)
+                   lam=None if lam is None else np.array(lam, dtype=float), exact=exact, quad=quad)
     path = redistribute(path0, system) if spread else path0
     hist, its, prev = [], 0, None
     gap = np.inf if lam is None else float(np.linalg.norm(prob.end_gap(path0))) / span
@@ -459,7 +531,7 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
         if spread:
             path = redistribute(path, system)
         gap = new_gap
-        S = action(path, system)
+        S = action(path, system, quad)
         if not np.isfinite(S):
             raise FloatingPointError("the action of the path is not finite: the minimization blew up")
         hist.append(S)
