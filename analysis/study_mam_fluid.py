@@ -28,21 +28,29 @@ string stopped unconverged at 3000 iterations with barrier 0.409, the 25-image o
 converged with 0.419266):
 
     images  iterations  S          S / 0.419181  longest / mean  wall
-    7       400         0.457137   1.0905        1.64            126 s
+    7       1600        0.454856   1.0851        1.68            1169 s (--inner 200 --stol 1e-4)
     13      600         0.431096   1.0284        1.31            807 s
-    25      400         0.426893   1.0184        1.64            1403 s
+    25      600         0.426108   1.0165        1.57            2221 s
     7 (midpoint rule)   300   0.048756   0.1163   4.27           102 s
+    7 ("images")        300   0.469571   1.1202   1.26           245 s
 
-none converged (S still falls by 1e-3 to 2e-3 relative per 100 iterations), every value
-above the barrier and falling with the images; the images sample the saddle (at 13:
-H - H_A = 0.4164, 0.4148 at images 4, 5, the action up to image 4 0.4229 >= 0.4164).
-The same rule on the double well across its saddle (tests/test_mam.py) converges from
-above: 1.0392, 1.0105, 1.0026, 1.0012, 1.0003 x at 5, 7, 13, 25, 49 images.
+every value above the barrier and falling with the images; at 7 images S settled (the
+last 200 iterations changed it by 9.7e-5 relative), at 13 and 25 it still falls by 1e-3
+relative per 100 iterations.  With the package's preconditioner ("images", what
+gmam_run uses) the Gauss rule also stays above: 1.1297, 1.1220, 1.1202 after 100, 200,
+300 iterations (the midpoint rule: 1.262 ... 1.242 after 600).  The images sample the saddle (13: H - H_A = 0.4164,
+0.4148 at images 4, 5; 25: 0.4191 at image 9) and the action up to there matches it
+(13: 0.4229 up to image 4; 25: 0.4198 up to image 9); at 25 images most of the rest,
+0.0058, is in the last two segments (the end at the droplet B, which the exact path
+reaches in infinite time).  The same rule on the double well across its saddle
+(tests/test_mam.py) converges from above: 1.0392, 1.0105, 1.0026, 1.0012, 1.0003 x at 5,
+7, 13, 25, 49 images.
 
-    .venv/bin/python analysis/study_mam_fluid.py modal 4 --images 7      # ~1 min per round
+    .venv/bin/python analysis/study_mam_fluid.py modal 20 --images 7 --inner 200 --stol 1e-4
     .venv/bin/python analysis/study_mam_fluid.py modal 6 --images 13     # ~2.5 min per round
     .venv/bin/python analysis/study_mam_fluid.py modal 6 --images 25     # ~5 min per round
     .venv/bin/python analysis/study_mam_fluid.py modal 3 --images 7 --quad 0
+    .venv/bin/python analysis/study_mam_fluid.py images 3 --images 7
 """
 
 from __future__ import annotations

@@ -61,6 +61,7 @@ def test_gmam_file_has_the_method_action_and_an_admissible_path(two_rounds):
         M_, P_, t = f["images/mass"][...], f["images/momentum"][...], f["images/time"][...]
         tau = f["mam/tau"][...]
         assert f.attrs["iteration"] == 2 and len(f["history/barrier"]) == 2
+        assert f["mam"].attrs["quad"] == 3  # the segments' rule: 3 Gauss-Legendre nodes
         assert f["history/barrier"][-1] == S_
     assert np.isfinite(S_) and S_ > 0
     np.testing.assert_allclose(np.diff(t), tau, rtol=1e-12)

@@ -39,8 +39,8 @@ segment 4.3x the mean, tau = 116, from vapor to droplet).  With Gauss-Legendre (
 nodes): the double well 1.039, 1.0105, 1.0026, 1.0012, 1.0003 x the barrier at 5, 7, 13,
 25, 49 images (2 nodes: 1.093, 1.018, 1.0026, 1.0007; 1 node on the admissible path
 takes the shortcut like the midpoint rule), and the fluid stays above its barrier and
-approaches it as the images grow: 1.090, 1.028, 1.018 x at 7, 13, 25 images after 400,
-600, 400 iterations, not yet converged (analysis/study_mam_fluid.py).  The price: 3 drift and
+approaches it as the images grow: 1.085, 1.028, 1.017 x at 7, 13, 25 images after 1600,
+600, 600 iterations (13 and 25 not yet converged; analysis/study_mam_fluid.py).  The price: 3 drift and
 metric evaluations per segment, and on the linear test systems, where the midpoint
 rule's chain rule is exact, a larger (but one-sided) error: the damped oscillator
 2.6e-4 above V at 20 images (midpoint rule 1.7e-9), the underdamped spiral 3.9e-3 at 40
