@@ -323,12 +323,6 @@ def _print_wall(sc, plan):
           f"({note}); endpoints: uniform vapor between the walls, a sessile droplet on the lower wall")
 
 
-def _wall_axis(sc) -> int:
-    from pyworkflow.physics.walls import axis
-
-    return axis(sc)
-
-
 def _mirror_walls_only(sc, command):
     """``command`` handles mirror walls (``wall.model = "mirror"``) but not the solid model:
     a one-line error (exit 1) for the latter."""
@@ -421,7 +415,9 @@ def _continuum(a):
           f"grid error {out.get('grid_error', float('nan')):.1e}; saddle index "
           f"{out['saddle_index']}, {out['wall_time_total']:.1f} s")
     if sc.wall is not None:
-        print(f"{sc.name}: walls at {sc.wall.normal} = 0 and {sc.box[_wall_axis(sc)]:g}, contact angle "
+        from pyworkflow.physics.walls import axis
+
+        print(f"{sc.name}: walls at {sc.wall.normal} = 0 and {sc.box[axis(sc)]:g}, contact angle "
               f"{out['wall']['contact_angle']:.4f} degrees (eps_w {out['wall']['eps_w']:.6g}); the "
               f"homogeneous barrier of the doubled periodic box {out['homogeneous_barrier']:.10g}, "
               f"ratio {out['ratio']:.6g} (classical nucleation f(theta) = {out['cnt_factor']:.6g})")

@@ -70,18 +70,12 @@ def test_wall_table_needs_its_keys_and_refuses_what_is_not_built():
     d = _scene_dict(normal=None)
     with pytest.raises(SceneError, match="missing key 'wall.normal'"):
         S.from_dict(d)
-    d = _scene_dict()
-    d["path"]["engine"] = "array"
-    with pytest.raises(SceneError, match="'path.engine'"):
-        S.from_dict(d)
-    d = _scene_dict()
-    d["path"]["method"] = "gmam"
-    with pytest.raises(SceneError, match="'path.method'"):
-        S.from_dict(d)
-    d = _scene_dict()
-    d["particles"]["lattice"] = "hex"
-    with pytest.raises(SceneError, match="'particles.lattice'"):
-        S.from_dict(d)
+    for table, key, value in (("path", "engine", "array"), ("path", "method", "gmam"),
+                              ("particles", "lattice", "hex")):
+        d = _scene_dict()
+        d[table][key] = value
+        with pytest.raises(SceneError, match=f"'{table}.{key}'"):
+            S.from_dict(d)
 
 
 def test_wall_takes_eps_w_or_contact_angle_not_both():
