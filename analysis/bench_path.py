@@ -15,7 +15,8 @@ measured in the same run):
    (``--scenes``: also every other scene in inputs/scenes/ with its default stepper,
    about 15 minutes in all, most of it droplet-2d), counted also in "image sweeps" =
    wall time / the LAMMPS time of one sweep of K-2 images;
-5. walls: one iteration of wall-2d against the same fluid in the periodic 20 x 10 box,
+5. walls: one iteration of wall-2d against the same fluid in the periodic 20 x 10 box
+   (and of grooves-2d against the periodic 8 x 14 box),
    per fluid particle-image.
 
 Usage:  PYTHONPATH=. .venv/bin/python analysis/bench_path.py [--quick] [--scenes]
@@ -212,29 +213,40 @@ def table_converged(paths):
     return rows
 
 
+def _periodic(text, name):
+    """The scene text without its [wall] (and [wall.pattern]) tables, renamed."""
+    out = re.sub(r"(?ms)^\[wall(\.pattern)?\].*?(?=^\[)", "", text)
+    return re.sub(r'(?m)^name = ".*"', f'name = "{name}"', out, count=1)
+
+
 def table_walls(iters=10):
     """Table 5: one string iteration of wall-2d (800 fluid atoms between mirror walls, 320
-    mirror images) against the same fluid in the periodic 20 x 10 box without walls, per
-    fluid particle-image, measured alternately in this run."""
-    text = (ROOT / "inputs" / "scenes" / "wall-2d.toml").read_text()
-    periodic = re.sub(r"(?ms)^\[wall\].*?(?=^\[)", "", text).replace('name = "wall-2d"', 'name = "periodic-20x10"')
-    print("\n5. walls: one string iteration, wall-2d against the periodic 20 x 10 box (same fluid, 20 images)")
-    print("| scene | wall s/iteration | LAMMPS s/iteration | us per fluid particle-image |")
-    print("|---|---|---|---|")
-    rows = {}
-    for _ in range(2):  # alternate, keep the best of each
-        for name, t in (("wall-2d", text), ("periodic 20x10", periodic)):
-            sc = S.parse(t)
-            w, l = iteration_time(sc, iters)
-            per = w / (800 * (sc.path.images - 2)) * 1e6
-            if name not in rows or w < rows[name][0]:
-                rows[name] = (w, l, per)
-    for name, (w, l, per) in rows.items():
-        print(f"| {name} | {w:.4f} | {l:.4f} | {per:.3f} |")
-    ratio = rows["wall-2d"][0] / rows["periodic 20x10"][0]
-    print(f"wall / periodic: {ratio:.2f} per fluid particle-image (the mirror images add "
-          f"320 / 800 = 40 % atoms within the cutoff of the fluid)")
-    return dict(rows=rows, ratio=ratio)
+    mirror images) against the same fluid in the periodic 20 x 10 box without walls, and of
+    grooves-2d (400 fluid atoms, 128 + 48 images) against the periodic 8 x 14 box (448
+    atoms), per fluid particle-image, measured alternately in this run."""
+    from pyworkflow.physics.walls import fluid_positions
+
+    print("\n5. walls: one string iteration against the same fluid in the periodic box without walls")
+    print("| scene | fluid atoms | images | wall s/iteration | LAMMPS s/iteration | us per fluid particle-image |")
+    print("|---|---|---|---|---|---|")
+    out = {}
+    for wall_name, periodic_name in (("wall-2d", "periodic 20x10"), ("grooves-2d", "periodic 8x14")):
+        text = (ROOT / "inputs" / "scenes" / f"{wall_name}.toml").read_text()
+        rows = {}
+        for _ in range(2):  # alternate, keep the best of each
+            for name, t in ((wall_name, text), (periodic_name, _periodic(text, periodic_name.replace(" ", "-")))):
+                sc = S.parse(t)
+                n = len(fluid_positions(sc)) if sc.wall is not None else int(np.prod([L / sc.particles.spacing for L in sc.box]))
+                w, l = iteration_time(sc, iters)
+                per = w / (n * (sc.path.images - 2)) * 1e6
+                if name not in rows or w < rows[name][0]:
+                    rows[name] = (w, l, per, n, sc.path.images)
+        for name, (w, l, per, n, K) in rows.items():
+            print(f"| {name} | {n} | {K} | {w:.4f} | {l:.4f} | {per:.3f} |")
+        ratio = rows[wall_name][2] / rows[periodic_name][2]
+        print(f"{wall_name} / {periodic_name}: {ratio:.2f} per fluid particle-image")
+        out[wall_name] = dict(rows=rows, ratio=ratio)
+    return out
 
 
 def main():

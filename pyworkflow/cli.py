@@ -1,6 +1,7 @@
 """Command line: ``python -m pyworkflow [--debug] SUBCOMMAND ...``.
 
-* ``path SCENE.toml -o OUT.h5 [--resume] [--max-iter N] [--quiet]``: minimum action path;
+* ``path SCENE.toml -o OUT.h5 [--resume] [--max-iter N] [--quiet] [--report [DIR]]``: minimum
+  action path (``--report``: then its figures, as ``report``);
 * ``report OUT.h5 [-o DIR]``: figures of a path file (snapshots, H and max|v| along it);
 * ``check SCENE.toml``: validate a scene file for the path and print what it sets up,
   with the memory and time estimates;
@@ -91,6 +92,8 @@ def _path(a):
     a._resume_cmd = shlex.join(["python", "-m", "pyworkflow", "path", a.scene, "-o", a.output]
                                + (["--method", a.method] if a.method else []) + ["--resume"])
     check_output(a.output, a.resume, sc)
+    if a.report is not None:  # the figures' folder is checked before anything runs
+        _outdir(a.report or os.path.dirname(os.path.abspath(a.output)), "--report")
     from pyworkflow.config import resources
     from pyworkflow.io import atomic
 
@@ -117,6 +120,11 @@ def _path(a):
         res = runner(sc.path.method)(sc, a.output, resume=a.resume, quiet=a.quiet,
                                      max_iter=a.max_iter)
     print(summary(res, sc, a.output))
+    if a.report is not None and world().root:
+        from pyworkflow.report.figures import report
+
+        for f in report(a.output, a.report or None):
+            print(f)
     return EXIT_OK if res.converged else EXIT_NOT_CONVERGED
 
 
@@ -244,7 +252,10 @@ def _check(a):
     for w in S.advice(sc):
         _warn(w)
     S.check_path(sc)
-    if sc.wall is not None:  # the nucleus on the wall: half of the mirror picture's
+    patterned = sc.wall is not None and sc.wall.pattern is not None
+    if patterned:
+        win = None  # the wetting transition: no droplet
+    elif sc.wall is not None:  # the nucleus on the wall: half of the mirror picture's
         from pyworkflow.physics.walls import mirrored
 
         win = S.droplet_window(mirrored(sc))
@@ -258,8 +269,9 @@ def _check(a):
 
         plan = wall_plan(plan, sc)
     where = "the mirror picture of this box" if sc.wall is not None else "this box"
-    print(f"droplet (classical nucleation in {where}): critical radius {win['R_star']:.3g}, "
-          f"stable radius {win['R_B']:.3g}, initial radius {plan.droplet_radius:.3g}")
+    if win is not None:
+        print(f"droplet (classical nucleation in {where}): critical radius {win['R_star']:.3g}, "
+              f"stable radius {win['R_B']:.3g}, initial radius {plan.droplet_radius:.3g}")
     print("plan (every automatic choice; the path file stores it as attribute 'plan'):")
     for line in plan.lines():
         print(f"  {line}")
@@ -319,8 +331,30 @@ def _print_wall(sc, plan):
            f"({knob}; the continuum's Young map of this fluid and wall)")
     note = ("the particles converge to it under refinement, README \"Walls\"" if WL.is_mirror(sc)
             else "the particle wall: a few degrees more, README \"Walls\"")
+    ends = ("the Cassie state (vapor in the grooves, a liquid film above them) and the Wenzel "
+            "state (the grooves filled)" if w.pattern is not None else
+            "uniform vapor between the walls, a sessile droplet on the lower wall")
     print(f"wall: {src}, which realizes {plan.wall_angle:.4f} degrees in the continuum "
-          f"({note}); endpoints: uniform vapor between the walls, a sessile droplet on the lower wall")
+          f"({note}); endpoints: {ends}")
+    if w.pattern is not None:
+        import math
+
+        from pyworkflow.physics import pattern as PT
+
+        p = w.pattern
+        what = (f"grooves of width {p.width:g}" if p.kind == "grooves" else f"pillars of width {p.width:g}")
+        nb = len(PT.block_sites(sc))
+        top_c, top_w = PT.film_levels(sc)
+        cos = math.cos(math.radians(plan.wall_angle))
+        print(f"pattern: {what}, depth {p.depth:g}, period {p.period:g} on the lower wall; "
+              f"{nb} solid sites within the cutoff of its faces hold mirror images (type "
+              f"{WL.SOLID_TYPE}): every face is a mirror wall with the wall's potential, so "
+              f"the wall's contact angle")
+        print(f"pattern: the film ends at {w.normal} = {top_c:.3g} (Cassie) and {top_w:.3g} "
+              f"(Wenzel); sharp-interface estimates (gamma_lv {sc.fluid.tension:.4g}): barrier "
+              f"slope against the depth 2 gamma |cos theta| = {2 * sc.fluid.tension * abs(cos):.4g}, "
+              f"H_Wenzel - H_Cassie = {sc.fluid.tension * (-2 * p.depth * cos - p.width):.4g} "
+              f"per period (README \"Walls\")")
 
 
 def _mirror_walls_only(sc, command):
@@ -332,6 +366,16 @@ def _mirror_walls_only(sc, command):
         raise SceneError(f"'wall.model' = \"{sc.wall.model}\": `{command}` handles the mirror wall "
                          f"only (wall.model = \"mirror\", the default; its continuum is the "
                          f"project's functional with the wall's potential)")
+
+
+def _no_pattern(sc, command, hint=""):
+    """``command`` has no continuum for a patterned wall (``[wall.pattern]``): a one-line
+    error (exit 1)."""
+    if sc.wall is not None and sc.wall.pattern is not None:
+        from pyworkflow.errors import SceneError
+
+        raise SceneError(f"'wall.pattern': `{command}` has no continuum reference for a patterned "
+                         f"wall yet (the spectral solver holds flat mirror walls only){hint}")
 
 
 def _no_wall(sc, command):
@@ -404,6 +448,8 @@ def _continuum(a):
             what=" (grid points per interface half-width; default 4)")
     sc = S.load(a.scene)
     _mirror_walls_only(sc, "continuum")
+    _no_pattern(sc, "continuum", "; the particles' barriers are checked against the sharp-interface "
+                "slope, analysis/study_wall_grooves.py")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
@@ -445,6 +491,9 @@ def _refine(a):
             raise UserError(f"--factors takes finite refinement factors > 0, got {f}")
     sc = S.load(a.scene)
     _mirror_walls_only(sc, "refine")
+    if not a.no_continuum:
+        _no_pattern(sc, "refine", ": add --no-continuum for the particle levels and their "
+                    "extrapolation")
     S.check_path(sc)
     if a.output:
         _json_out(a.output)
@@ -513,6 +562,8 @@ def _parser():
                    help="override path.method: the string (the seed's recipe) or the minimum "
                         "action path (gmam, from the string's path)")
     q.add_argument("--quiet", action="store_true", help="no progress (warnings are still shown)")
+    q.add_argument("--report", nargs="?", const="", default=None, metavar="DIR",
+                   help="then draw the path's figures (`report`) into DIR (default: beside OUTPUT)")
     q.set_defaults(func=_path)
     r = sub.add_parser("report", help="figures of a path file")
     r.add_argument("pathfile")

@@ -93,6 +93,8 @@ def test_every_key_of_every_table_is_type_checked(table, key):
     for bad in ({"a": 1}, "x1"):
         if bad == "x1" and key == "name":
             continue  # a string is a valid name
+        if isinstance(bad, dict) and full == "wall.pattern":
+            continue  # a table is the pattern's value (its keys: tests/test_wall_pattern.py)
         d = copy.deepcopy(base)
         (d[table] if table else d)[key] = bad
         with pytest.raises(S.SceneError, match=re.escape(f"'{full}") + r"[\['\s]"):

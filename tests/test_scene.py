@@ -117,6 +117,9 @@ def test_shipped_scenes_load_and_vapor_is_below_spinodal():
     for f in SCENES:
         s = S.load(f)
         names.add(s.name)
+        if s.wall is not None and s.wall.pattern is not None:  # Cassie -> Wenzel: a film
+            assert s.fluid.rho_v < s.fluid.rho_mean < s.fluid.rho_l, s.name
+            continue
         assert s.fluid.rho_v < s.fluid.rho_mean < s.fluid.spinodal[0], s.name
         assert s.fluid.d2f(s.fluid.rho_mean) > 0  # uniform vapor linearly stable
         assert abs(s.fluid.width - 1.0) < 1e-12, s.name  # w = 1 in every scene

@@ -214,6 +214,76 @@ def _check_wall(s):
     if s.path.method == "gmam":
         raise SceneError("'path.method' = \"gmam\" does not handle a [wall] table yet (it runs on "
                          "the array engine); use \"string\"")
+    if w.pattern is not None:
+        _check_pattern(s)
+
+
+def _check_pattern(scene) -> None:
+    """The pattern's keys (SceneError naming the key): kind, whole spacings, the window
+    inside the period, the period dividing the lateral box, the depth leaving room for
+    the film and its vapor, the mirror model, a cutoff of fluid between the blocks and two
+    of solid in them."""
+    from pyworkflow.physics.pattern import film_levels, lateral_axes, solid_fraction
+
+    p, w, pa = scene.wall.pattern, scene.wall, scene.particles
+    _choice(p.kind, "wall.pattern.kind", ("grooves", "pillars"))
+    for k in ("period", "width", "depth"):
+        _num(getattr(p, k), f"wall.pattern.{k}", positive=True)
+    if w.model != "mirror":
+        raise SceneError(f"'wall.pattern' needs wall.model = \"mirror\" (the pattern stands on "
+                         f"the mirror wall), got {_r(w.model)}")
+    dx = pa.spacing
+
+    def whole(v, key, unit=dx, what="spacings"):
+        k = v / unit
+        if abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise SceneError(f"'{key}' = {v!r} must be a whole number of {what} ({unit:g}): the "
+                             f"solid's edges lie between the lattice's rows")
+
+    whole(p.period, "wall.pattern.period")
+    whole(p.depth, "wall.pattern.depth")
+    if not p.width < p.period:
+        raise SceneError(f"'wall.pattern.width' = {p.width!r} must be less than the period "
+                         f"{p.period!r}")
+    whole(p.period - p.width, "wall.pattern.width", 2 * dx,
+          "2 spacings less than the period (the window is centred)")
+    for b in lateral_axes(scene) if p.kind == "pillars" else lateral_axes(scene)[:1]:
+        L = scene.box[b]
+        k = L / p.period
+        if abs(k - round(k)) > 1e-6 * max(1.0, k):
+            raise SceneError(f"'wall.pattern.period' = {p.period!r} must divide the box length "
+                             f"{L:g} along {'xyz'[b]}")
+    from pyworkflow.physics.walls import axis
+
+    a = axis(scene)
+    if not p.depth <= 0.5 * scene.box[a] - 2 * scene.fluid.width:
+        raise SceneError(f"'wall.pattern.depth' = {p.depth!r} leaves no room above the pattern "
+                         f"(at most half the box height {scene.box[a]:g} less two interface "
+                         f"widths)")
+    rc = pa.rc
+    gap, solid = (p.width, p.period - p.width) if p.kind == "grooves" else (p.period - p.width, p.width)
+    what = ("the grooves", "the solid between them") if p.kind == "grooves" else \
+        ("the gaps between the pillars", "the pillars")
+    if gap < rc - 1e-9:
+        raise SceneError(f"'wall.pattern.width' = {p.width!r}: {what[0]} ({gap:g} wide) must be at "
+                         f"least the cutoff {rc:.6g} wide (the mirror images of a face reach a "
+                         f"cutoff into the fluid)")
+    if solid < 2 * rc - 1e-9:
+        raise SceneError(f"'wall.pattern.width' = {p.width!r}: {what[1]} ({solid:g} wide) must be at "
+                         f"least two cutoffs {2 * rc:.6g} wide (each face's mirror images fill a "
+                         f"cutoff of the solid)")
+    fl = scene.fluid
+    cassie, wenzel = film_levels(scene)
+    if not wenzel > float(p.depth) + fl.width:
+        raise SceneError(f"'fluid.rho_mean' = {fl.rho_mean!r}: the liquid does not fill the "
+                         f"grooves with a film above them (the Wenzel film would end at "
+                         f"{wenzel:.3g}, the pattern's top is {p.depth:g}); raise fluid.rho_mean")
+    if not cassie < scene.box[a] - 2 * fl.width:
+        raise SceneError(f"'fluid.rho_mean' = {fl.rho_mean!r}: the liquid film above the pattern "
+                         f"would reach {cassie:.3g}, within two interface widths of the upper "
+                         f"wall at {scene.box[a]:g}; lower fluid.rho_mean or raise the box")
+    if math.isclose(solid_fraction(scene), 0.0):
+        raise SceneError("'wall.pattern': the pattern has no solid")
 
 
 def _check_dynamics(dy):
@@ -292,7 +362,12 @@ def _fluid_model(fl):
 def check_path(s):
     """Physical sanity of the path problem (raises SceneError naming the key):
     a metastable uniform vapor, a droplet that survives in the box, an initial droplet
-    that fits and is not below the critical radius.  Dynamics runs do not need it."""
+    that fits and is not below the critical radius.  Dynamics runs do not need it.
+    A patterned wall's path goes from the Cassie to the Wenzel state, whose films
+    :func:`pyworkflow.physics.pattern.check` checked (the mean density is any)."""
+    if s.wall is not None and s.wall.pattern is not None:
+        check_feasible(s)
+        return s
     fl = s.fluid
     a, b = fl.spinodal
     if a <= fl.rho_mean <= b:

@@ -42,8 +42,15 @@ def lattice_counts(s) -> list:
 
 
 def particle_count(s) -> int:
+    """The fluid's particles: the lattice's sites, less a patterned wall's solid."""
     _, per_cell = lattice_periods(s.dimension, s.particles.spacing, s.particles.lattice)
-    return per_cell * math.prod(lattice_counts(s))
+    n = per_cell * math.prod(lattice_counts(s))
+    w = getattr(s, "wall", None)
+    if w is not None and w.pattern is not None:
+        from pyworkflow.physics.pattern import fluid_volume
+
+        n = int(round(n * fluid_volume(s) / math.prod(s.box)))
+    return n
 
 
 def kernel_lattice_error(dimension, lattice, spacing, sigma, rc, taper=False) -> float:

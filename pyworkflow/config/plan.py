@@ -262,7 +262,8 @@ def resolve(scene) -> Plan:
            ("path.momentum_weight", w_lam), ("path.droplet_radius", w_R),
            ("particles.stabilize", w_eps), ("fluid.p_background", w_p0))
     if scene.wall is not None:
-        ends = ("vapor", "sessile-droplet")
+        ends = (("cassie", "wenzel") if scene.wall.pattern is not None
+                else ("vapor", "sessile-droplet"))
     if pa.dt == AUTO:
         why += (("path.dt", "auto: 0.75 x the explicit stability limit, measured at set-up"),)
     if pa.relax_patience == AUTO:

@@ -5,7 +5,8 @@ Contract (DESIGN.md §6): ``name``, ``dimension``, ``box``; ``[fluid]`` with ``m
 with ``spacing``, ``sigma``, optional ``cutoff``, ``lattice``; ``[path]`` with
 ``images`` and the method's own keys; optional ``[shear]`` with ``c``, ``nx``, ``eps1``,
 ``eps2``; optional ``[wall]`` with ``normal``, ``contact_angle``, ``model``, ``range``, ``thickness``,
-``solid_density``.  Every key not listed as required has a default.  Unknown keys and impossible
+``solid_density`` and an optional ``[wall.pattern]`` (``kind``, ``period``, ``width``,
+``depth``).  Every key not listed as required has a default.  Unknown keys and impossible
 values raise :class:`SceneError` naming the key (``fluid.rho_v``...).
 
 Validation is strict and complete before anything is computed:
@@ -232,6 +233,24 @@ class Wall:
     range: float | str = "auto"  # the mirror wall's wetting range (length; "auto": 2 widths)
     thickness: float | str = "auto"
     solid_density: float | str = "auto"
+    pattern: "Pattern | None" = None  # [wall.pattern]: grooves or pillars on the lower wall
+
+
+@dataclass
+class Pattern:
+    """A patterned lower wall (``[wall.pattern]``, DESIGN.md §6 "Walls",
+    :mod:`pyworkflow.physics.pattern`): solid blocks of the wall's own material standing
+    on the lower wall of a mirror-model ``[wall]``, periodic along the first lateral axis
+    u (2D: x with the wall normal to y).  ``kind`` "grooves": grooves of ``width`` cut
+    into a solid of ``depth`` (the solid fills the rest of each ``period``); "pillars":
+    pillars of ``width`` and height ``depth`` (in 3D square posts, periodic along both
+    lateral axes).  Lengths (lj) are whole numbers of spacings; ``period`` divides the
+    lateral box.  Every face of the solid is a mirror wall with the wall's contact angle."""
+
+    period: float
+    width: float
+    depth: float
+    kind: str = "grooves"
 
 
 @dataclass
@@ -283,6 +302,18 @@ def _legacy_path(table):
     return t
 
 
+def _wall(t: dict) -> Wall:
+    """The [wall] table with its optional [wall.pattern] sub-table."""
+    t = dict(t)
+    pat = t.pop("pattern", None)
+    if pat is not None and not isinstance(pat, dict):
+        raise SceneError(f"'wall.pattern' must be a table ([wall.pattern]), got {_r(pat)}")
+    w = _build(Wall, t, "wall")
+    if pat is not None:
+        w.pattern = _build(Pattern, pat, "wall.pattern")
+    return w
+
+
 def from_dict(d: dict, source: str = "") -> Scene:
     """Scene from a parsed TOML table (raises SceneError)."""
     if not isinstance(d, dict):
@@ -309,7 +340,7 @@ def from_dict(d: dict, source: str = "") -> Scene:
         shear=_build(Shear, d["shear"], "shear") if "shear" in d else None,
         dynamics=_build(Dynamics, d.get("dynamics", {}), "dynamics"),
         source=source,
-        wall=_build(Wall, d["wall"], "wall") if "wall" in d else None,
+        wall=_wall(d["wall"]) if "wall" in d else None,
     )
     return validate(s)
 

@@ -50,10 +50,14 @@ class Geometry:
         the neighbour search runs in a box padded by the cutoff plus a spacing on that
         axis, so no cell or kernel reaches across; the normalization of B and Q keeps
         the mass and gives no flux through the walls).
+    exclude : None, or a function of (n, d) points returning (n,) bool: the points not in
+        the fluid's domain (a patterned wall's solid,
+        :func:`pyworkflow.physics.pattern.solid_mask`), left out of the quadrature, so no
+        cell reaches into them and no mass flows through their surfaces.
     """
 
     def __init__(self, positions, box, kernel: Kernel, spacing: float, q: int = 2,
-                 normalize: bool = True, open_axis: int | None = None):
+                 normalize: bool = True, open_axis: int | None = None, exclude=None):
         self.positions = np.asarray(positions, dtype=float)
         self.box = np.asarray(box, dtype=float)
         self.open_axis = open_axis
@@ -68,6 +72,10 @@ class Geometry:
         axes = [(np.arange(c) + 0.5) * h for c, h in zip(counts, self.h)]
         g = np.meshgrid(*axes, indexing="ij")
         self.points = np.stack([a.ravel() for a in g], axis=1)
+        self.keep = None  # (prod(grid_shape),) bool: the grid points in the quadrature
+        if exclude is not None:
+            self.keep = ~np.asarray(exclude(self.points), dtype=bool)
+            self.points = self.points[self.keep]
         self.dv = float(np.prod(self.h))
         tree = cKDTree(np.mod(self.positions, search), boxsize=search)
         _, owner = tree.query(self.points)
@@ -99,14 +107,19 @@ class Geometry:
         from pyworkflow.physics.lattice import positions as lattice_positions
 
         pa = scene.particles
-        x = lattice_positions(scene.box, pa.spacing, pa.lattice) if positions is None else positions
-        open_axis = None
+        open_axis = exclude = None
         if getattr(scene, "wall", None) is not None:
-            from pyworkflow.physics.walls import axis
+            from pyworkflow.physics import pattern
+            from pyworkflow.physics.walls import axis, fluid_positions
 
             open_axis = axis(scene)
+            if positions is None:
+                positions = fluid_positions(scene)
+            if pattern.of(scene) is not None:
+                exclude = lambda pts: pattern.solid_mask(scene, pts)  # noqa: E731
+        x = lattice_positions(scene.box, pa.spacing, pa.lattice) if positions is None else positions
         return cls(x, scene.box, Kernel.from_scene(scene), pa.spacing, pa.quadrature,
-                   open_axis=open_axis)
+                   open_axis=open_axis, exclude=exclude)
 
     # -- fields --------------------------------------------------------------
     def cell_integral(self, values):

@@ -83,15 +83,16 @@ class ImageForces:
 @dataclass
 class Solid:
     """Frozen wall atoms of an engine (a scene's ``[wall]``, :mod:`pyworkflow.physics.walls`):
-    ``positions`` (Ns, d), ``masses`` (Ns,), their LAMMPS ``type``, the ``coeffs``
+    ``positions`` (Ns, d), ``masses`` (Ns,), their LAMMPS ``type`` (one, or (Ns,)), the ``coeffs``
     (``pair_coeff 2 2 solid``, ``pair_coeff 1 2 wall eps_w``) and the LAMMPS ``box`` that
     holds fluid and solid.  They follow the fluid's N atoms (IDs N+1 ...), have zero
     velocities, and are in no array the engine returns: every result is the fluid's
     (N rows), the path's state is the fluid's masses and momenta alone.
 
-    ``partner`` (Ns,) (the mirror model, :func:`pyworkflow.physics.walls.mirror_partners`):
+    ``partner`` (Ns,) (the mirror model, :func:`pyworkflow.physics.walls.solid_atoms`):
     wall atom s is the mirror image of fluid atom partner[s] across the plane normal to
-    ``axis``.  Each evaluation gives it that atom's mass, and the results are those of
+    ``axis``, or, with ``signs`` (Ns, d), by the reflection diag(signs[s]) (a patterned
+    wall's faces).  Each evaluation gives it that atom's mass, and the results are those of
     F_h as a function of the fluid's masses and positions with the images slaved to them:
     mu_i += mu_s and F^C_i += R F^C_s (R the reflection) over the images s of i, and the
     wall's wetting potential ``phi`` (:meth:`add_field`).  None: frozen atoms with their
@@ -99,13 +100,14 @@ class Solid:
 
     positions: np.ndarray
     masses: np.ndarray
-    type: int
+    type: int | np.ndarray
     coeffs: tuple
     box: tuple
     partner: np.ndarray | None = None
     axis: int = 0
     phi: np.ndarray | None = None       # (N,) the mirror wall's wetting potential per unit mass
     grad_phi: np.ndarray | None = None  # (N, d) its gradient at the fluid's atoms
+    signs: np.ndarray | None = None     # (Ns, d) each image's reflection (None: ``axis``)
 
     def add_field(self, M, free_energy, mu, fc):
         """The wetting potential of the mirror wall (:func:`pyworkflow.physics.walls.wall_field`):
@@ -127,6 +129,11 @@ class Solid:
             return np.broadcast_to(self.masses, M.shape[:-1] + self.masses.shape)
         return M[..., self.partner]
 
+    @property
+    def types(self) -> np.ndarray:
+        """(Ns,) the atoms' LAMMPS types."""
+        return np.broadcast_to(np.asarray(self.type, dtype=int), (len(self.masses),))
+
     def fold(self, n, mu, fc, mu_s, fc_s):
         """Add the images' mu_s (K, Ns) and F^C_s (K, Ns, d) to their partners' mu (K, N)
         and fc (K, N, d) in place (the mirror model; nothing for frozen atoms).  ``mu`` may be
@@ -134,13 +141,18 @@ class Solid:
         if self.partner is None:
             return
         p = self.partner
-        sign = np.ones(fc.shape[-1])
-        sign[self.axis] = -1.0
+        d = fc.shape[-1]
+        if self.signs is None:
+            sign = np.ones(d)
+            sign[self.axis] = -1.0
+            signs = np.broadcast_to(sign, (len(p), d))
+        else:
+            signs = self.signs[:, :d]
         for k in range(fc.shape[0]):
             if mu is not None:
                 mu[k] += np.bincount(p, weights=mu_s[k], minlength=n)
-            for c in range(fc.shape[-1]):
-                fc[k, :, c] += sign[c] * np.bincount(p, weights=fc_s[k, :, c], minlength=n)
+            for c in range(d):
+                fc[k, :, c] += np.bincount(p, weights=signs[:, c] * fc_s[k, :, c], minlength=n)
 
     @classmethod
     def of_scene(cls, scene, eps_w=None):
@@ -152,13 +164,13 @@ class Solid:
         from pyworkflow.physics import walls
 
         eps = wetting(scene)[0] if eps_w is None else float(eps_w)
-        xs, ms, box = walls.solid_positions(scene), walls.solid_masses(scene), walls.lammps_box(scene)
+        xs, types, ms, partner, signs = walls.solid_atoms(scene)
+        box = walls.lammps_box(scene)
         if walls.is_mirror(scene):  # wetting by the potential, no pair term
             phi, grad = walls.wall_field(scene, eps)
-            return cls(xs, ms, walls.SOLID_TYPE, walls.pair_coeffs(0.0, mirror=True), box,
-                       partner=walls.mirror_partners(scene), axis=walls.axis(scene), phi=phi,
-                       grad_phi=grad)
-        return cls(xs, ms, walls.SOLID_TYPE, walls.pair_coeffs(eps), box, axis=walls.axis(scene))
+            return cls(xs, ms, types, walls.pair_coeffs(0.0, mirror=True), box, partner=partner,
+                       axis=walls.axis(scene), phi=phi, grad_phi=grad, signs=signs)
+        return cls(xs, ms, types, walls.pair_coeffs(eps), box, axis=walls.axis(scene))
 
 
 def shear_fix_command(shear, fix_id: str = SHEAR_FIX) -> str:
@@ -224,7 +236,7 @@ class FixedEngine:
             box = solid.box
             positions = np.vstack([positions, solid.positions])
             m0 = np.concatenate([np.broadcast_to(m0, (n,)), solid.masses])
-            types = np.r_[np.ones(n, int), np.full(len(solid.masses), solid.type)]
+            types = np.r_[np.ones(n, int), solid.types]
             coeffs = solid.coeffs
         if comm is None:
             try:

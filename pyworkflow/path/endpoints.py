@@ -17,6 +17,9 @@ droplet comes from the flow, not from minimizing F_h over masses, which is ill-p
   (the plan's cap radius) whose circle meets the lower wall at the contact angle, centred
   laterally (:func:`pyworkflow.physics.walls.cap_centre`), at rest; the vapor endpoint of
   a wall scene starts uniform and its relaxation makes the wall's layers;
+* cassie, wenzel (a ``[wall.pattern]``, the wetting transition): a liquid film at rho_l
+  above the pattern with vapor in its grooves, or the grooves filled and the film lower
+  by their volume, vapor above up to the upper wall (:func:`pyworkflow.physics.pattern.state_field`);
 * sheared-vapor (III): uniform density, momentum m u(y) e_x with u the Stokes profile
   of the forcing (:func:`pyworkflow.physics.shear.stokes_profile`, viscosity eta(rho_mean));
 * sheared-droplet (IV): the tanh droplet centred at (X/2, Y/2[, Z/2]) (2Y = the y
@@ -87,6 +90,10 @@ def initial_masses(scene, geometry, kind):
         m = fl.rho_mean * geometry.volume
     elif base == "droplet":
         m = geometry.sample(droplet_field(scene, centre=droplet_centre(scene)))
+    elif base in ("cassie", "wenzel"):
+        from pyworkflow.physics.pattern import state_field
+
+        m = geometry.sample(state_field(scene, base))
     elif base == "sessile-droplet":
         from pyworkflow.physics.walls import cap_centre
 
@@ -141,6 +148,10 @@ KINDS = {
     "droplet": Endpoint("droplet", "droplet", _at_rest("droplet")),
     "sessile-droplet": Endpoint("sessile-droplet", "sessile droplet on the lower wall",
                                 _at_rest("sessile-droplet")),
+    "cassie": Endpoint("cassie", "Cassie state (vapor in the grooves, liquid film above)",
+                       _at_rest("cassie")),
+    "wenzel": Endpoint("wenzel", "Wenzel state (the grooves filled, the film above)",
+                       _at_rest("wenzel")),
     "sheared-vapor": Endpoint("sheared-vapor", "sheared vapor (III)", _sheared("sheared-vapor")),
     "sheared-droplet": Endpoint("sheared-droplet", "sheared droplet (IV)", _sheared("sheared-droplet")),
 }
@@ -157,6 +168,8 @@ def for_scene(scene) -> tuple[Endpoint, Endpoint]:
     if scene.shear is not None:
         return KINDS["sheared-vapor"], KINDS["sheared-droplet"]
     if getattr(scene, "wall", None) is not None:
+        if getattr(scene.wall, "pattern", None) is not None:
+            return KINDS["cassie"], KINDS["wenzel"]
         return KINDS["vapor"], KINDS["sessile-droplet"]
     return KINDS["vapor"], KINDS["droplet"]
 

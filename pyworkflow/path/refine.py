@@ -89,11 +89,19 @@ def to_toml(scene) -> str:
         if obj is None:
             continue
         lines.append(f"\n[{table}]")
+        sub = []
         for f in dataclasses.fields(obj):
             v = getattr(obj, f.name)
             if v is None:
                 continue
+            if dataclasses.is_dataclass(v):  # a sub-table: [wall.pattern]
+                sub.append((f.name, v))
+                continue
             lines.append(f"{f.name} = {_toml_value(v)}")
+        for name, v in sub:
+            lines.append(f"\n[{table}.{name}]")
+            lines.extend(f"{g.name} = {_toml_value(getattr(v, g.name))}"
+                         for g in dataclasses.fields(v) if getattr(v, g.name) is not None)
     return "\n".join(lines) + "\n"
 
 

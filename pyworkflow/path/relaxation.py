@@ -122,7 +122,24 @@ def relax_endpoints_at(su: Setup, quiet=False, scene: Scene | None = None, plan:
             ref = info["history"][0]
         _say_stop(name, info, sc.path)
         out[name] = dict(m=m, P=P, info=info, kind=ep.kind)
+    _refresh_b(su.flow, sc, plan, out, epB, quiet, show=True)
     return out
+
+
+def _refresh_b(flow: Flow, sc: Scene, plan: Plan, out, epB, quiet, show):
+    """B again, from its relaxed state, when A's relaxation raised the penalty after B's
+    (a Cassie state's runaway, measured): both endpoints are then stationary points of
+    the same discretization.  B's residual keeps its first initial rate as scale."""
+    info = out["B"]["info"]
+    if not flow.engine.stabilize > info["stabilize"]:
+        return
+    h0 = info["history"][0]
+    m, P, new = relax_one(flow, sc, plan, "B", epB, out["B"]["m"], out["B"]["P"], h0, quiet,
+                          show=show)
+    new["history"] = [h0] + list(new["history"])
+    if show:
+        _say_stop("B", new, sc.path)
+    out["B"] = dict(m=m, P=P, info=new, kind=epB.kind)
 
 
 def relax_one(flow: Flow, sc: Scene, plan: Plan, name, ep, m0, P0, ref, quiet, show=True):
@@ -258,6 +275,7 @@ def _relax_endpoints_parallel(su: Setup, quiet, sc: Scene, plan: Plan):
         m, P, info = relax_one(flow, sc, plan, "A", epA, m0, P0, out["B"]["info"]["history"][0],
                                quiet, show=ctx.root)
         out["A"] = dict(m=m, P=P, info=info, kind=epA.kind)
+    _refresh_b(flow, sc, plan, out, epB, quiet, show=ctx.root)
     return out
 
 
@@ -311,6 +329,12 @@ def check_endpoints(su: Setup, sc: Scene, plan: Plan, e):
         if r > pa.tol and world().root:
             warn(unrelaxed(name, r, info.get("stop", "?"), pa, dt) + "; the path will not be "
                  "called converged")
+    if sc.wall is not None and sc.wall.pattern is not None:
+        from pyworkflow.physics.pattern import check_states
+
+        check_states(sc, su.geometry.positions, e["A"]["m"] / su.geometry.volume,
+                     e["B"]["m"] / su.geometry.volume)
+        return
     rho = e["B"]["m"] / su.geometry.volume
     mid = 0.5 * (fl.rho_v + fl.rho_l)
     if rho.max() < mid:

@@ -110,31 +110,105 @@ def solid_positions(scene) -> np.ndarray:
     return x
 
 
-def mirror_partners(scene) -> np.ndarray:
-    """(Ns,) index into the fluid's lattice (:func:`pyworkflow.physics.lattice.positions`
-    order) of each wall atom's partner: the fluid atom it is the mirror image of
-    (slab row j < g: fluid row N_a - 1 - j; row j >= g: fluid row 2 g - 1 - j)."""
+def fluid_positions(scene) -> np.ndarray:
+    """(N, d) the fluid's lattice sites: the scene's square lattice, less the sites of a
+    patterned wall's solid (:func:`pyworkflow.physics.pattern.solid_mask`)."""
+    from pyworkflow.physics import pattern
     from pyworkflow.physics.lattice import positions as lattice_positions
 
+    x = lattice_positions(scene.box, scene.particles.spacing, "square")
+    if pattern.of(scene) is None:
+        return x
+    return x[~pattern.solid_mask(scene, x)]
+
+
+def _mirror_sites(scene, xs) -> np.ndarray:
+    """The sites inside the box that the slab atoms ``xs`` are the mirror images of (slab
+    row j < g: across the upper wall; row j >= g: across the lower one)."""
     a, dx, g = axis(scene), scene.particles.spacing, _reach(scene)
     L, t = scene.box[a], thickness(scene)
-    fluid = lattice_positions(scene.box, dx, "square")
-    xs = solid_positions(scene)
     y = xs[:, a]
     img = xs.copy()
     upper = y < L + g * dx
     img[upper, a] = 2.0 * L - y[upper]           # reflected across y = L
     img[~upper, a] = (L + t) - y[~upper]         # y - (L + t) reflected across y = 0
-    cells = np.floor(fluid / dx).astype(np.int64)
-    want = np.floor(img / dx).astype(np.int64)
-    shape = np.max(cells, axis=0) + 1
-    key = np.ravel_multi_index(cells.T, shape)
+    return img
+
+
+def _lookup(sites, want, dx) -> np.ndarray:
+    """Index into ``sites`` (lattice points of spacing dx) of each point of ``want``, -1
+    where there is none."""
+    cells = np.floor(sites / dx).astype(np.int64)
+    wc = np.floor(want / dx).astype(np.int64)
+    lo = np.minimum(cells.min(axis=0), wc.min(axis=0))
+    shape = np.maximum(cells.max(axis=0), wc.max(axis=0)) - lo + 1
+    key = np.ravel_multi_index((cells - lo).T, shape)
     order = np.argsort(key)
-    wk = np.ravel_multi_index(want.T, shape)
-    idx = order[np.searchsorted(key[order], wk)]
-    if not np.allclose(fluid[idx], img, atol=1e-9 * dx):
+    wk = np.ravel_multi_index((wc - lo).T, shape)
+    pos = np.minimum(np.searchsorted(key[order], wk), len(key) - 1)
+    idx = order[pos]
+    ok = (key[idx] == wk) & np.all(np.abs(sites[idx] - want) < 1e-6 * dx, axis=1)
+    return np.where(ok, idx, -1)
+
+
+def mirror_partners(scene) -> np.ndarray:
+    """(Ns,) index into the fluid's sites (:func:`fluid_positions` order) of each slab
+    atom's partner, the fluid atom it is the mirror image of (slab row j < g: fluid row
+    N_a - 1 - j; row j >= g: fluid row 2 g - 1 - j); -1 where the mirrored site is a
+    pattern's solid site (that slab atom is the solid's image, a frozen atom)."""
+    from pyworkflow.physics import pattern
+
+    dx = scene.particles.spacing
+    img = _mirror_sites(scene, solid_positions(scene))
+    idx = _lookup(fluid_positions(scene), img, dx)
+    lost = (idx < 0) & ~pattern.solid_mask(scene, img)
+    if np.any(lost):
         raise RuntimeError("mirror wall: a wall atom has no fluid partner on the lattice")
     return idx
+
+
+def solid_atoms(scene) -> tuple:
+    """The frozen atoms of a wall scene: (positions (Ns, d), types (Ns,), masses (Ns,),
+    partner (Ns,) or None, signs (Ns, d) or None).  Solid model: the slab (type 2,
+    rho_s dx^d; no partners).  Mirror model: the slab's mirror images (partner
+    :func:`mirror_partners`, masses rho_mean dx^d until the engine gives them their
+    partners'), and with a pattern the images in its solid
+    (:func:`pyworkflow.physics.pattern.block_sites`); ``signs`` the reflection of each
+    image (-1 on the axes it flips; :meth:`pyworkflow.lammps.engine.Solid.fold`)."""
+    from pyworkflow.physics import pattern
+
+    xs = solid_positions(scene)
+    ms = solid_masses(scene)
+    types = np.full(len(xs), SOLID_TYPE)
+    if not is_mirror(scene):
+        return xs, types, ms, None, None
+    a, dx, d = axis(scene), scene.particles.spacing, scene.dimension
+    partner = mirror_partners(scene)
+    signs = np.ones((len(xs), d))
+    signs[:, a] = -1.0
+    if pattern.of(scene) is None:
+        return xs, types, ms, partner, signs
+    fluid = fluid_positions(scene)
+    # the slab's images of solid sites: reflected across the lower wall, then across the face
+    # (those beyond a cutoff of every face reach no fluid atom: left out)
+    lost = partner < 0
+    if np.any(lost):
+        site = _mirror_sites(scene, xs[lost])
+        img, sg, dist = pattern.reflect(scene, site)
+        partner[lost] = _lookup(fluid, img, dx)
+        signs[lost] *= sg
+        keep = ~lost
+        keep[lost] = dist < scene.particles.rc + 1e-9
+        xs, ms, partner, signs = xs[keep], ms[keep], partner[keep], signs[keep]
+    xb = pattern.block_sites(scene)
+    img, sb, _ = pattern.reflect(scene, xb)
+    pb = _lookup(fluid, img, dx)
+    partner = np.r_[partner, pb]
+    if np.any(partner < 0):
+        raise RuntimeError("patterned wall: a solid site's mirror image has no fluid partner")
+    m0 = float(scene.fluid.rho_mean) * dx ** d
+    return (np.vstack([xs, xb]), np.full(len(xs) + len(xb), SOLID_TYPE),
+            np.r_[ms, np.full(len(xb), m0)], partner, np.vstack([signs, sb]))
 
 
 def field_range(scene) -> float:
@@ -157,21 +231,36 @@ def profile(s):
 
 def wall_field(scene, eps_w, positions=None):
     """The mirror wall's wetting potential per unit mass at the fluid's atoms,
-    phi(x) = eps_w [v(x_a / l) + v((L_a - x_a) / l)] (both walls; :func:`profile`,
+    phi(x) = eps_w [v(x_a / l) + v((L_a - x_a) / l)] (both walls; with a pattern the lower
+    wall's term is 1 - prod_k (1 - v(d_k / l)) over its convex pieces,
+    :func:`pyworkflow.physics.pattern.lower_pieces`; :func:`profile`,
     l = :func:`field_range`), and its gradient: (phi (N,), grad (N, d)).  It adds
     sum_i m_i phi_i to F_h (continuum: int rho phi, :class:`pyworkflow.continuum.wall.MirrorWall`);
     eps_w > 0 repels the fluid (drying), eps_w < 0 attracts it (wetting).  Units: eps_w and phi
     energy/mass."""
-    from pyworkflow.physics.lattice import positions as lattice_positions
+    from pyworkflow.physics.pattern import lower_pieces
 
     a, L, l = axis(scene), scene.box[axis(scene)], field_range(scene)
-    x = lattice_positions(scene.box, scene.particles.spacing, "square") if positions is None else positions
-    y = np.asarray(x)[:, a]
-    v0, d0 = profile(y / l)
+    x = np.asarray(fluid_positions(scene) if positions is None else positions, dtype=float)
+    y = x[:, a]
+    # the lower wall: 1 - prod_k (1 - v(d_k / l)) over its convex pieces (v(y / l) without
+    # a pattern), and its gradient by the product rule
+    pieces = [profile(d / l) + (g,) for d, g in lower_pieces(scene, x)]
+    keep = np.ones(len(x))
+    for v, _, _ in pieces:
+        keep = keep * (1.0 - v)
+    low = 1.0 - keep
+    glow = np.zeros_like(x)
+    for k, (v, dv, g) in enumerate(pieces):
+        others = np.ones(len(x))
+        for j, (vj, _, _) in enumerate(pieces):
+            if j != k:
+                others = others * (1.0 - vj)
+        glow += (dv / l * others)[:, None] * g
     v1, d1 = profile((L - y) / l)
-    phi = float(eps_w) * (v0 + v1)
-    grad = np.zeros_like(np.asarray(x, dtype=float))
-    grad[:, a] = float(eps_w) * (d0 - d1) / l
+    phi = float(eps_w) * (low + v1)
+    grad = float(eps_w) * glow
+    grad[:, a] -= float(eps_w) * d1 / l
     return phi, grad
 
 

@@ -98,14 +98,27 @@ class Plane:
     label: str  # "" in 2D, "z = ..." for a 3D slice
     K: object  # sparse (npoints x N) interpolation matrix
     geometry: Geometry | None = None
+    keep: np.ndarray | None = None  # (nx * ny,) bool: the points of K (None: all); the
+    # others (a patterned wall's solid) are NaN in the pictures
+    norm: np.ndarray | None = None  # (npoints,) K @ cell volumes: the density is K m / norm
+    # (Shepard: a wall scene's kernel sums miss the wall's side), None: K m
 
     def fields(self, m, P):
-        """rho_I (nx, ny) and in-plane v_I (nx, ny, 2) of one image."""
+        """rho_I (nx, ny) and in-plane v_I (nx, ny, 2) of one image (NaN density and zero
+        velocity in a pattern's solid)."""
         rho = self.K @ m
         mom = self.K @ P
         with np.errstate(divide="ignore", invalid="ignore"):
             v = mom[:, :2] / rho[:, None]
         v = np.where(np.isfinite(v), v, 0.0)
+        if self.norm is not None:
+            rho = rho / self.norm
+        if self.keep is not None:
+            full = np.full(self.keep.shape, np.nan)
+            full[self.keep] = rho
+            vfull = np.zeros(self.keep.shape + (2,))
+            vfull[self.keep] = v
+            rho, v = full, vfull
         return rho.reshape(self.shape), v.reshape(self.shape + (2,))
 
 
@@ -117,7 +130,8 @@ def build_plane(sc: S.Scene, positions) -> Plane:
     box = np.asarray(sc.box, dtype=float)
     if sc.dimension == 2:
         g = Geometry.from_scene(sc, positions)
-        return Plane(g.grid_shape, (0.0, box[0], 0.0, box[1]), "", g.K, g)
+        norm = g.K @ g.volume if sc.wall is not None else None
+        return Plane(g.grid_shape, (0.0, box[0], 0.0, box[1]), "", g.K, g, g.keep, norm)
     counts = [max(1, int(round(L * pa.quadrature / pa.spacing))) for L in box[:2]]
     axes = [(np.arange(c) + 0.5) * L / c for c, L in zip(counts, box[:2])]
     gx, gy = np.meshgrid(*axes, indexing="ij")
@@ -129,7 +143,12 @@ def build_plane(sc: S.Scene, positions) -> Plane:
 
         search[axis(sc)] += pa.rc + pa.spacing
     K, _ = kern.matrices(pts, np.asarray(positions, dtype=float), search)
-    return Plane(tuple(counts), (0.0, box[0], 0.0, box[1]), f"mid-plane z = {z:.4g}", K.tocsr())
+    K = K.tocsr()
+    norm = None
+    if sc.wall is not None:  # Shepard, with the lattice's cells (volume spacing^3 each)
+        norm = K @ np.full(K.shape[1], pa.spacing ** 3)
+    return Plane(tuple(counts), (0.0, box[0], 0.0, box[1]), f"mid-plane z = {z:.4g}", K,
+                 norm=norm)
 
 
 # -- helpers ----------------------------------------------------------------------
@@ -166,6 +185,10 @@ def _end_names(sc: S.Scene):
     """Labels of the endpoints: A (vapor), B (droplet), or III / IV in a shear scene."""
     if sc.shear is not None:
         return "A = III (sheared vapor)", "B = IV (sheared droplet)"
+    if sc.wall is not None and sc.wall.pattern is not None:
+        return "A (Cassie)", "B (Wenzel)"
+    if sc.wall is not None:
+        return "A (vapor)", "B (sessile droplet)"
     return "A (vapor)", "B (droplet)"
 
 
@@ -199,6 +222,14 @@ def _draw_walls(ax, sc, extent):
     elif a == 1:
         for y in (y0, y1):
             ax.plot([x0, x1], [y, y], **kw)
+    if sc.wall.pattern is not None and sc.dimension == 2:
+        from matplotlib.patches import Rectangle
+
+        from pyworkflow.physics.pattern import blocks_2d
+
+        for bx0, bx1, by0, by1 in blocks_2d(sc):
+            ax.add_patch(Rectangle((bx0, by0), bx1 - bx0, by1 - by0, facecolor="0.55",
+                                   edgecolor="0.35", linewidth=1.0, zorder=4))
 
 
 def _label_snapshot(ax, st, sc, i, s, label, extent, bottom, left):
@@ -257,8 +288,8 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
     idx = snapshot_indices(k, s)
     lab = _letters(len(idx))
     fields = [plane.fields(st.mass[i], st.momentum[i]) for i in idx]
-    rmin = min(float(np.min(r)) for r, _ in fields)
-    rmax = max(float(np.max(r)) for r, _ in fields)
+    rmin = min(float(np.nanmin(r)) for r, _ in fields)
+    rmax = max(float(np.nanmax(r)) for r, _ in fields)
     if not rmax > rmin:
         rmin, rmax = rmin - 0.5, rmax + 0.5
     speeds = [np.sqrt(np.sum(v * v, axis=-1)) for _, v in fields]
@@ -292,7 +323,7 @@ def fig_snapshots(st: PF.PathState, sc: S.Scene, plane: Plane, out, tol=None) ->
         ax = flat[j]
         im = ax.imshow(rho.T, origin="lower", extent=plane.extent, vmin=rmin, vmax=rmax,
                        cmap=CMAP, interpolation="bilinear")
-        if rho.min() < rmid < rho.max():
+        if np.nanmin(rho) < rmid < np.nanmax(rho):
             ax.contour(xs, ys, rho.T, levels=[rmid], colors="k", linewidths=0.8, linestyles="--")
             contoured = True
         if vtop > 0:

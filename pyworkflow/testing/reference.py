@@ -714,3 +714,27 @@ def mirror_wall_tensions(dx, eps_list, Ly=16.0, stabilize=0.16, fe=DOUBLEWELL, k
         th = math.degrees(math.acos(max(-1.0, min(1.0, (sv - sl) / glv))))
         rows.append((float(eps), sv, sl, th))
     return dict(gamma_lv=glv, rows=rows, sigma=sigma, rc=rc)
+
+
+def pattern_with_depth(scene, depth: float, film: float = 4.0, height: float | None = None):
+    """``scene`` with its pattern ``depth`` deep, the box ``height`` high on the normal
+    (default as it is) and fluid.rho_mean such that the Wenzel state's film above the
+    solid is ``film`` thick (the Cassie state's film then holds the grooves' liquid too),
+    validated (SceneError)."""
+    from dataclasses import replace
+
+    from pyworkflow.config import scene as S
+    from pyworkflow.path.refine import to_toml
+    from pyworkflow.physics.pattern import fluid_volume, groove_volume, of
+    from pyworkflow.physics.walls import axis
+
+    a = axis(scene)
+    box = list(scene.box)
+    if height is not None:
+        box[a] = float(height)
+    sc = replace(scene, box=tuple(box), wall=replace(scene.wall, pattern=replace(of(scene), depth=float(depth))))
+    fl = sc.fluid
+    lateral = float(np.prod(sc.box)) / sc.box[a]
+    liquid = film * lateral + groove_volume(sc)
+    rho = fl.rho_v + (fl.rho_l - fl.rho_v) * liquid / fluid_volume(sc)
+    return S.parse(to_toml(replace(sc, fluid=replace(fl, rho_mean=round(rho, 12)))))
