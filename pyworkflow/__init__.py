@@ -24,7 +24,7 @@ if any(os.environ.get(k, "1").isdigit() and int(os.environ.get(k, "1")) > 1
 try:  # the installed distribution's version (pyproject.toml), not a copy of it
     __version__ = metadata.version("pyworkflow")
 except metadata.PackageNotFoundError:  # imported from a checkout that was never installed
-    __version__ = "0.9.0"
+    __version__ = "0.10.0"
 
 
 def _load_libmpi() -> None:

@@ -223,7 +223,7 @@ def _check_pattern(scene) -> None:
     inside the period, the period dividing the lateral box, the depth leaving room for
     the film and its vapor, the mirror model, a cutoff of fluid between the blocks and two
     of solid in them."""
-    from pyworkflow.physics.pattern import film_levels, lateral_axes, solid_fraction
+    from pyworkflow.physics.pattern import film_levels, lateral_axes
 
     p, w, pa = scene.wall.pattern, scene.wall, scene.particles
     _choice(p.kind, "wall.pattern.kind", ("grooves", "pillars"))
@@ -282,8 +282,6 @@ def _check_pattern(scene) -> None:
         raise SceneError(f"'fluid.rho_mean' = {fl.rho_mean!r}: the liquid film above the pattern "
                          f"would reach {cassie:.3g}, within two interface widths of the upper "
                          f"wall at {scene.box[a]:g}; lower fluid.rho_mean or raise the box")
-    if math.isclose(solid_fraction(scene), 0.0):
-        raise SceneError("'wall.pattern': the pattern has no solid")
 
 
 def _check_dynamics(dy):
@@ -364,7 +362,7 @@ def check_path(s):
     a metastable uniform vapor, a droplet that survives in the box, an initial droplet
     that fits and is not below the critical radius.  Dynamics runs do not need it.
     A patterned wall's path goes from the Cassie to the Wenzel state, whose films
-    :func:`pyworkflow.physics.pattern.check` checked (the mean density is any)."""
+    :func:`validate` checked (any mean density that makes both films)."""
     if s.wall is not None and s.wall.pattern is not None:
         check_feasible(s)
         return s

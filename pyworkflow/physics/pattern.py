@@ -36,7 +36,9 @@ Units: lj (lengths; densities mass/length^d).
 from __future__ import annotations
 
 import itertools
+
 import numpy as np
+
 
 def of(scene):
     """The scene's :class:`pyworkflow.config.scene.Pattern` or None."""

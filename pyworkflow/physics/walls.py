@@ -155,7 +155,8 @@ def mirror_partners(scene) -> np.ndarray:
     """(Ns,) index into the fluid's sites (:func:`fluid_positions` order) of each slab
     atom's partner, the fluid atom it is the mirror image of (slab row j < g: fluid row
     N_a - 1 - j; row j >= g: fluid row 2 g - 1 - j); -1 where the mirrored site is a
-    pattern's solid site (that slab atom is the solid's image, a frozen atom)."""
+    pattern's solid site (that slab atom then images the fluid site the solid site
+    reflects to, :func:`solid_atoms`)."""
     from pyworkflow.physics import pattern
 
     dx = scene.particles.spacing
@@ -243,21 +244,23 @@ def wall_field(scene, eps_w, positions=None):
     a, L, l = axis(scene), scene.box[axis(scene)], field_range(scene)
     x = np.asarray(fluid_positions(scene) if positions is None else positions, dtype=float)
     y = x[:, a]
-    # the lower wall: 1 - prod_k (1 - v(d_k / l)) over its convex pieces (v(y / l) without
-    # a pattern), and its gradient by the product rule
-    pieces = [profile(d / l) + (g,) for d, g in lower_pieces(scene, x)]
-    keep = np.ones(len(x))
-    for v, _, _ in pieces:
-        keep = keep * (1.0 - v)
-    low = 1.0 - keep
-    glow = np.zeros_like(x)
-    for k, (v, dv, g) in enumerate(pieces):
-        others = np.ones(len(x))
-        for j, (vj, _, _) in enumerate(pieces):
-            if j != k:
-                others = others * (1.0 - vj)
-        glow += (dv / l * others)[:, None] * g
     v1, d1 = profile((L - y) / l)
+    pieces = lower_pieces(scene, x)
+    if len(pieces) == 1:  # flat walls
+        v0, d0 = profile(y / l)
+        phi = float(eps_w) * (v0 + v1)
+        grad = np.zeros_like(x)
+        grad[:, a] = float(eps_w) * (d0 - d1) / l
+        return phi, grad
+    # a pattern: 1 - prod_k (1 - v(d_k / l)) over the lower wall's convex pieces, and its
+    # gradient by the product rule
+    vals = [profile(d / l) + (g,) for d, g in pieces]
+    rest = [1.0 - v for v, _, _ in vals]
+    low = 1.0 - np.prod(rest, axis=0)
+    glow = np.zeros_like(x)
+    for k, (_, dv, g) in enumerate(vals):
+        others = np.prod([r for j, r in enumerate(rest) if j != k], axis=0)
+        glow += (dv / l * others)[:, None] * g
     phi = float(eps_w) * (low + v1)
     grad = float(eps_w) * glow
     grad[:, a] -= float(eps_w) * d1 / l
