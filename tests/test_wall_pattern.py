@@ -20,9 +20,10 @@ Facts the code does not compute itself:
   scale), its gradient against central differences;
 * the Cassie -> Wenzel path: its barrier grows with the groove depth at the
   sharp-interface slope 2 gamma_lv |cos theta| = 4/3 (gamma_lv = 4/3 the double well's
-  planar tension, theta = 120 degrees); between depths 3 and 4 at spacing 0.5 (box
-  8 x 18, the Wenzel film 4 thick: analysis/study_wall_grooves.py) measured within
-  0.5 % of it, while shallower grooves feel the bottom (1.8 % between 2 and 3), so 2 %
+  planar tension, theta = 120 degrees); between depths 3 and 5 at spacing 0.5 (box
+  8 x 18, the Wenzel film 4 thick: analysis/study_wall_grooves.py) measured 0.35 % above
+  it; the slopes between neighbouring depths (0.5 apart) scatter by 3 %, the barriers'
+  convergence error at path.tol = 1e-3 being about 0.01, so 2 % over the step of 2
   here; the endpoints keep their states and every image the same mass.
 """
 
@@ -168,9 +169,10 @@ def test_mu_and_fc_are_the_derivatives_with_the_images_slaved(scene):
     def at(p):
         return int(np.argmin(np.linalg.norm(x - np.asarray(p), axis=1)))
 
-    # next to a side face, the concave and the convex corner, the bottom, the solid's top
-    sites = [at(p) for p in ((2.25, 1.75), (2.25, 0.25), (2.25, 3.25), (1.75, 3.25),
-                             (4.25, 0.25), (0.75, 3.25))]
+    # next to a side face, the concave corner, the convex corner (beside it in the groove,
+    # diagonal to it, above it), the bottom, the solid's top
+    sites = [at(p) for p in ((2.25, 1.75), (2.25, 0.25), (2.25, 2.75), (2.25, 3.25),
+                             (1.75, 3.25), (4.25, 0.25), (0.75, 3.25))]
     sol = Solid.of_scene(scene, eps_w=eps)
     e = FixedEngine(scene.box, x, pair, masses=m, solid=sol)
     h = 1e-5
@@ -183,20 +185,22 @@ def test_mu_and_fc_are_the_derivatives_with_the_images_slaved(scene):
             assert fd == pytest.approx(mu[j], rel=2e-6, abs=1e-9), (x[j], fd, mu[j])
     finally:
         e.close()
-    for j, c in ((sites[0], 0), (sites[2], 0), (sites[2], 1), (sites[4], 1)):
+    for j, c in ((sites[0], 0), (sites[2], 0), (sites[2], 1), (sites[4], 1), (sites[5], 1)):
         vals = []
         for sgn in (1, -1):
             xx = x.copy()
             xx[j, c] += sgn * h
             xs = sol.positions.copy()
-            img = np.where(sol.partner == j)[0]  # (none for some atoms at a convex corner)
-            assert len(img) >= 1 or j == sites[2]
-            # each image follows, reflected: across a plane normal to c (its coordinate c
-            # differs from its partner's, periodic in x) it moves the other way
+            # each image of j follows it, reflected: across a plane normal to c (its
+            # coordinate c differs from j's, periodic in x) it moves the other way; an image
+            # on a convex edge's bisector (two partners, the mean of both) by half as much
+            tie = sol.partner2 >= 0
+            img = np.flatnonzero((sol.partner == j) | (sol.partner2 == j))
+            assert len(img) >= 1
             dc = np.abs(xs[img, c] - x[j, c])
             if c == 0:
                 dc = np.minimum(dc, 8.0 - dc)
-            xs[img, c] += sgn * h * np.where(dc > 1e-9, -1.0, 1.0)
+            xs[img, c] += sgn * h * np.where(dc > 1e-9, -1.0, 1.0) * np.where(tie[img], 0.5, 1.0)
             ph, gr = walls.wall_field(scene, eps, xx)
             ee = FixedEngine(scene.box, xx, pair, masses=m,
                              solid=replace(sol, positions=xs, phi=ph, grad_phi=gr))
@@ -269,13 +273,13 @@ def test_pattern_keys_are_checked():
 
 @pytest.fixture(scope="module")
 def grooves_paths(tmp_path_factory):
-    """The Cassie -> Wenzel paths at depths 3 and 4 (spacing 0.5, 16 images, box 8 x 18)."""
+    """The Cassie -> Wenzel paths at depths 3 and 5 (spacing 0.5, 16 images, box 8 x 18)."""
     from pyworkflow.path.driver import run_path
     from pyworkflow.testing.reference import pattern_with_depth
 
     tmp = tmp_path_factory.mktemp("grooves")
     out = {}
-    for h in (3.0, 4.0):
+    for h in (3.0, 5.0):
         sc = pattern_with_depth(S.load(GROOVES), h, film=4.0, height=18.0)
         f = tmp / f"grooves-{h:g}.h5"
         out[h] = (sc, run_path(sc, str(f), quiet=True), f)
@@ -304,7 +308,7 @@ def test_cassie_to_wenzel_barrier_grows_at_the_sharp_interface_slope(grooves_pat
     theta = wetting(sc)[1]
     gamma = 4.0 / 3.0
     sharp = 2 * gamma * abs(math.cos(math.radians(theta)))
-    slope = bars[4.0] - bars[3.0]
+    slope = (bars[5.0] - bars[3.0]) / 2.0
     assert slope == pytest.approx(sharp, rel=0.02), (bars, sharp)
 
 

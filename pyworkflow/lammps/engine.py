@@ -92,7 +92,8 @@ class Solid:
     ``partner`` (Ns,) (the mirror model, :func:`pyworkflow.physics.walls.solid_atoms`):
     wall atom s is the mirror image of fluid atom partner[s] across the plane normal to
     ``axis``, or, with ``signs`` (Ns, d), by the reflection diag(signs[s]) (a patterned
-    wall's faces).  Each evaluation gives it that atom's mass, and the results are those of
+    wall's faces; with ``partner2``/``signs2`` the images on a convex edge's bisector are
+    the mean of two reflections).  Each evaluation gives it that atom's mass, and the results are those of
     F_h as a function of the fluid's masses and positions with the images slaved to them:
     mu_i += mu_s and F^C_i += R F^C_s (R the reflection) over the images s of i, and the
     wall's wetting potential ``phi`` (:meth:`add_field`).  None: frozen atoms with their
@@ -108,6 +109,9 @@ class Solid:
     phi: np.ndarray | None = None       # (N,) the mirror wall's wetting potential per unit mass
     grad_phi: np.ndarray | None = None  # (N, d) its gradient at the fluid's atoms
     signs: np.ndarray | None = None     # (Ns, d) each image's reflection (None: ``axis``)
+    partner2: np.ndarray | None = None  # (Ns,) a second partner (-1: none): the image's mass
+    # is then the mean of both partners' (a convex edge's bisector)
+    signs2: np.ndarray | None = None    # (Ns, d) the reflection onto the second partner
 
     def add_field(self, M, free_energy, mu, fc):
         """The wetting potential of the mirror wall (:func:`pyworkflow.physics.walls.wall_field`):
@@ -116,7 +120,7 @@ class Solid:
         if self.phi is None:
             return
         M = np.asarray(M)
-        free_energy += M @ self.phi
+        free_energy += np.sum(M * self.phi[None], axis=1)  # row by row: the same sums for any number of images
         if mu is not None:
             mu += self.phi[None]
         fc -= M[:, :, None] * self.grad_phi[None]
@@ -127,7 +131,15 @@ class Solid:
         M = np.asarray(M)
         if self.partner is None:
             return np.broadcast_to(self.masses, M.shape[:-1] + self.masses.shape)
-        return M[..., self.partner]
+        out = M[..., self.partner]
+        if self.partner2 is not None:
+            t = self._ties()
+            out[..., t] = 0.5 * (out[..., t] + M[..., self.partner2[t]])
+        return out
+
+    def _ties(self) -> np.ndarray:
+        """Indices of the images with a second partner."""
+        return np.flatnonzero(self.partner2 >= 0)
 
     @property
     def types(self) -> np.ndarray:
@@ -148,11 +160,21 @@ class Solid:
             signs = np.broadcast_to(sign, (len(p), d))
         else:
             signs = self.signs[:, :d]
+        w = np.ones(len(p))
+        t = p2 = s2 = None
+        if self.partner2 is not None:  # the mean of two partners: half to each
+            t = self._ties()
+            w[t] = 0.5
+            p2, s2 = self.partner2[t], 0.5 * self.signs2[t, :d]
         for k in range(fc.shape[0]):
             if mu is not None:
-                mu[k] += np.bincount(p, weights=mu_s[k], minlength=n)
+                mu[k] += np.bincount(p, weights=w * mu_s[k], minlength=n)
+                if t is not None:
+                    mu[k] += np.bincount(p2, weights=0.5 * mu_s[k, t], minlength=n)
             for c in range(d):
-                fc[k, :, c] += np.bincount(p, weights=signs[:, c] * fc_s[k, :, c], minlength=n)
+                fc[k, :, c] += np.bincount(p, weights=w * signs[:, c] * fc_s[k, :, c], minlength=n)
+                if t is not None:
+                    fc[k, :, c] += np.bincount(p2, weights=s2[:, c] * fc_s[k, t, c], minlength=n)
 
     @classmethod
     def of_scene(cls, scene, eps_w=None):
@@ -164,12 +186,14 @@ class Solid:
         from pyworkflow.physics import walls
 
         eps = wetting(scene)[0] if eps_w is None else float(eps_w)
-        xs, types, ms, partner, signs = walls.solid_atoms(scene)
+        xs, types, ms, partner, signs, second = walls.solid_atoms(scene)
         box = walls.lammps_box(scene)
         if walls.is_mirror(scene):  # wetting by the potential, no pair term
             phi, grad = walls.wall_field(scene, eps)
+            p2, s2 = (None, None) if second is None else second
             return cls(xs, ms, types, walls.pair_coeffs(0.0, mirror=True), box, partner=partner,
-                       axis=walls.axis(scene), phi=phi, grad_phi=grad, signs=signs)
+                       axis=walls.axis(scene), phi=phi, grad_phi=grad, signs=signs,
+                       partner2=p2, signs2=s2)
         return cls(xs, ms, types, walls.pair_coeffs(eps), box, axis=walls.axis(scene))
 
 

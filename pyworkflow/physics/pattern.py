@@ -14,12 +14,14 @@ a lattice site is either fluid or solid.
 
 The solid as mirrors.  Each lattice site of the solid within the cutoff of its surface
 holds a mirror image (type 2, ``pair_coeff 2 2 solid mirror``) of the fluid site it
-reflects to across the nearest face (a side, or the top; :func:`block_partners`), and
-the slab's images below the lower wall of solid sites are those images reflected once
-more: every flat face is then a mirror plane of the fluid, as the flat wall is, and the
-engine folds each image's results back with its own reflection
-(:class:`pyworkflow.lammps.engine.Solid`, ``signs``).  At a convex corner the nearest
-face decides (the corner's sites are within the cutoff of two faces).  Wetting is the
+reflects to across the nearest face (a side, or the top; :func:`reflect`), and the
+slab's images below the lower wall of solid sites are those images reflected once more:
+every flat face is then a mirror plane of the fluid, as the flat wall is, and the engine
+folds each image's results back with its own reflection
+(:class:`pyworkflow.lammps.engine.Solid`, ``signs``).  Near a convex edge the nearer
+face decides; a site on the edge's bisector (two faces equally near) takes the mean of
+its two reflections' masses (a single one made a grid-scale mode of the two fluid sites
+across the edge run away in the minimization: measured).  Wetting is the
 flat wall's potential of each convex piece of the solid combined,
 phi = eps_w [1 - prod_k (1 - v(d_k / l))] (d_k the distance to the bottom half-space and
 to each block, :func:`lower_pieces`; :func:`pyworkflow.physics.walls.wall_field`): away
@@ -104,27 +106,45 @@ def _edge_offset(t, period, width):
 def reflect(scene, x) -> tuple:
     """The reflection of solid points ``x`` (n, d), 0 <= x_a < h, across the nearest face
     of the solid (a side or the top): (reflected points (n, d) wrapped into the box,
-    signs (n, d) of the reflection (-1 on the flipped axis), distance to that face (n,))."""
+    signs (n, d) of the reflection (-1 on the flipped axis), distance to that face (n,),
+    the reflection across the second face (n, d) and its signs (n, d) where two faces are
+    equally near (on a convex edge's bisector), NaN rows elsewhere)."""
     p = of(scene)
     a = _normal(scene)
     x = np.atleast_2d(np.asarray(x, dtype=float))
-    best = float(p.depth) - x[:, a]
-    axis_of = np.full(len(x), a)
-    plane = np.full(len(x), float(p.depth))
+    n = len(x)
+    dist = [float(p.depth) - x[:, a]]
+    axes = [np.full(n, a)]
+    planes = [np.full(n, float(p.depth))]
     for b in _axes(scene):
         d, e = _edge_offset(x[:, b], float(p.period), float(p.width))
-        nearer = d < best - 1e-12
-        best = np.where(nearer, d, best)
-        axis_of = np.where(nearer, b, axis_of)
-        plane = np.where(nearer, e, plane)
-    y = x.copy()
-    rows = np.arange(len(x))
-    y[rows, axis_of] = 2.0 * plane - x[rows, axis_of]
-    signs = np.ones_like(x)
-    signs[rows, axis_of] = -1.0
-    for b in lateral_axes(scene):
-        y[:, b] = np.mod(y[:, b], scene.box[b])
-    return y, signs, best
+        dist.append(d)
+        axes.append(np.full(n, b))
+        planes.append(e)
+    dist, axes, planes = np.array(dist), np.array(axes), np.array(planes)  # (faces, n)
+    order = np.argsort(dist, axis=0, kind="stable")
+    rows = np.arange(n)
+
+    def across(k):
+        f = order[k]
+        ax, pl = axes[f, rows], planes[f, rows]
+        y = x.copy()
+        y[rows, ax] = 2.0 * pl - x[rows, ax]
+        sg = np.ones_like(x)
+        sg[rows, ax] = -1.0
+        for b in lateral_axes(scene):
+            y[:, b] = np.mod(y[:, b], scene.box[b])
+        return y, sg
+
+    y, sg = across(0)
+    best = dist[order[0], rows]
+    y2, sg2 = np.full_like(x, np.nan), np.full_like(x, np.nan)
+    if len(dist) > 1:
+        tie = dist[order[1], rows] - best < 1e-9
+        if np.any(tie):
+            t2, s2 = across(1)
+            y2[tie], sg2[tie] = t2[tie], s2[tie]
+    return y, sg, best, y2, sg2
 
 
 def block_sites(scene) -> np.ndarray:
@@ -134,7 +154,7 @@ def block_sites(scene) -> np.ndarray:
 
     lat = lattice_positions(scene.box, scene.particles.spacing, "square")
     x = lat[solid_mask(scene, lat)]
-    _, _, d = reflect(scene, x)
+    d = reflect(scene, x)[2]
     return x[d < scene.particles.rc + 1e-9]
 
 

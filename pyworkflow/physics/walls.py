@@ -170,46 +170,67 @@ def mirror_partners(scene) -> np.ndarray:
 
 def solid_atoms(scene) -> tuple:
     """The frozen atoms of a wall scene: (positions (Ns, d), types (Ns,), masses (Ns,),
-    partner (Ns,) or None, signs (Ns, d) or None).  Solid model: the slab (type 2,
-    rho_s dx^d; no partners).  Mirror model: the slab's mirror images (partner
-    :func:`mirror_partners`, masses rho_mean dx^d until the engine gives them their
-    partners'), and with a pattern the images in its solid
+    partner (Ns,) or None, signs (Ns, d) or None, second (partner2 (Ns,), signs2 (Ns, d))
+    or None).  Solid model: the slab (type 2, rho_s dx^d; no partners).  Mirror model:
+    the slab's mirror images (partner :func:`mirror_partners`, masses rho_mean dx^d until
+    the engine gives them their partners'), and with a pattern the images in its solid
     (:func:`pyworkflow.physics.pattern.block_sites`); ``signs`` the reflection of each
-    image (-1 on the axes it flips; :meth:`pyworkflow.lammps.engine.Solid.fold`)."""
+    image (-1 on the axes it flips; :meth:`pyworkflow.lammps.engine.Solid.fold`);
+    ``second``: the other reflection of the images on a convex edge's bisector (partner2
+    -1 elsewhere), which take the mean of both partners' masses."""
     from pyworkflow.physics import pattern
 
     xs = solid_positions(scene)
     ms = solid_masses(scene)
     types = np.full(len(xs), SOLID_TYPE)
     if not is_mirror(scene):
-        return xs, types, ms, None, None
+        return xs, types, ms, None, None, None
     a, dx, d = axis(scene), scene.particles.spacing, scene.dimension
     partner = mirror_partners(scene)
     signs = np.ones((len(xs), d))
     signs[:, a] = -1.0
     if pattern.of(scene) is None:
-        return xs, types, ms, partner, signs
+        return xs, types, ms, partner, signs, None
     fluid = fluid_positions(scene)
+
+    def second(img2, base, sg2):
+        """Partner (-1: none) and signs of the other reflection, where there is one."""
+        tie = ~np.isnan(img2[:, 0])
+        p2 = np.full(len(img2), -1)
+        s2 = np.ones_like(base)
+        if np.any(tie):
+            p2[tie] = _lookup(fluid, img2[tie], dx)
+            s2[tie] = base[tie] * sg2[tie]
+            if np.any(p2[tie] < 0):
+                raise RuntimeError("patterned wall: an edge site's second image has no fluid partner")
+        return p2, s2
+
+    partner2 = np.full(len(xs), -1)
+    signs2 = np.ones((len(xs), d))
     # the slab's images of solid sites: reflected across the lower wall, then across the face
     # (those beyond a cutoff of every face reach no fluid atom: left out)
     lost = partner < 0
     if np.any(lost):
         site = _mirror_sites(scene, xs[lost])
-        img, sg, dist = pattern.reflect(scene, site)
+        img, sg, dist, img2, sg2 = pattern.reflect(scene, site)
+        base = signs[lost].copy()  # the lower wall's reflection
         partner[lost] = _lookup(fluid, img, dx)
-        signs[lost] *= sg
+        signs[lost] = base * sg
+        partner2[lost], signs2[lost] = second(img2, base, sg2)
         keep = ~lost
         keep[lost] = dist < scene.particles.rc + 1e-9
         xs, ms, partner, signs = xs[keep], ms[keep], partner[keep], signs[keep]
+        partner2, signs2 = partner2[keep], signs2[keep]
     xb = pattern.block_sites(scene)
-    img, sb, _ = pattern.reflect(scene, xb)
-    pb = _lookup(fluid, img, dx)
-    partner = np.r_[partner, pb]
+    img, sb, _, img2, sb2 = pattern.reflect(scene, xb)
+    pb2, sbb2 = second(img2, np.ones_like(sb), sb2)
+    partner = np.r_[partner, _lookup(fluid, img, dx)]
     if np.any(partner < 0):
         raise RuntimeError("patterned wall: a solid site's mirror image has no fluid partner")
     m0 = float(scene.fluid.rho_mean) * dx ** d
     return (np.vstack([xs, xb]), np.full(len(xs) + len(xb), SOLID_TYPE),
-            np.r_[ms, np.full(len(xb), m0)], partner, np.vstack([signs, sb]))
+            np.r_[ms, np.full(len(xb), m0)], partner, np.vstack([signs, sb]),
+            (np.r_[partner2, pb2], np.vstack([signs2, sbb2])))
 
 
 def field_range(scene) -> float:
