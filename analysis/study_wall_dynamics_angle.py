@@ -51,7 +51,7 @@ y_w = 1.75; the continuum's angle is the one asked, by construction):
     135    2      4.4865  143-deg cap (26 x 18.5, 7.2)  128.99 (400, moving)  124.17 +- 0.39 (100 + 300)
     45     2      1.2735  -- the fluid enters the solid (88 atoms by t = 20): not run
     45     3      1.4059  half disc (36 x 14, 8)        63.44 (750, pinned)   61.40 +- 0.51 (200 + 500)
-    45     3      1.4059  35-deg cap (36 x 14, 22)      see the closing note of issue 23
+    45     3      1.4059  35-deg cap (36 x 14, 22)      54.76 (300, moving)   57.89 +- 0.86 (100 + 300, rising)
 
     --theta 90 135 --t-max 1500 --kT 0.005                                 (rows 1, 3)
     --theta 45 --rho-s 3 --t-max 1500 --kT 0.005                           (row 6)
