@@ -4,9 +4,11 @@ tests/conftest.py at c = 0 (400 particles, 7 images by default, a gradient syste
 action equals the barrier in the continuum limit), from the string's path, with two
 preconditioners of the momenta:
 
-* "images": the package's (pyworkflow.path.mam.Preconditioner, tridiagonal in the images);
-* "modal": per eigenmode lambda of the friction matrix R at A, the tridiagonal in the
-  images of the kinetic term (1/lambda) sum |dx|^2 / tau plus the friction term
+* "images": pyworkflow.path.mam.Preconditioner, tridiagonal in the images (the package's
+  default before the per-mode one; still the fallback above mam_fluid.MODAL_MAX);
+* "modal": pyworkflow.path.mam_fluid.ModalPreconditioner (what `path --method gmam` uses
+  on the fluid): per eigenmode lambda of the friction matrix R at A, the tridiagonal in
+  the images of the kinetic term (1/lambda) sum |dx|^2 / tau plus the friction term
   (lambda tau / m^2) |xbar|^2 (x = B^-1 P, the particle-noise coordinates).
 
 Printed per round (``--inner`` L-BFGS iterations, 100): S and S / barrier (the string's
@@ -70,58 +72,8 @@ from conftest import tiny_scene  # noqa: E402
 from pyworkflow.path import driver  # noqa: E402
 from pyworkflow.path import mam as M  # noqa: E402
 from pyworkflow.path.action import path_action  # noqa: E402
-from pyworkflow.path.mam_fluid import FluidSystem  # noqa: E402
+from pyworkflow.path.mam_fluid import FluidSystem, ModalPreconditioner  # noqa: E402
 from pyworkflow.path.setup import setup  # noqa: E402
-
-
-class Modal:
-    """p - offset = B V U_lambda^-1 u: V the eigenvectors of R at A (dense), per mode an
-    upper bidiagonal U with U^T U = T_kin / lambda + (lambda / m^2) T_avg over the
-    interior images; the two null modes (uniform velocity) are kept at zero."""
-
-    def __init__(self, tau, fs, P, V, lam, null, mbar):
-        self.fs, self.V, self.null = fs, V, null
-        n, d = fs.n, fs.d
-        tot = P.reshape(len(P), n, d).sum(axis=1)
-        self.offset = np.stack([fs.B @ np.broadcast_to(t / n, (n, d)) for t in tot]).reshape(len(P), -1)
-        w = 1.0 / tau
-        L = lam[None, :]
-        D = (w[:-1] + w[1:])[:, None] / L + (L / mbar**2) * (0.25 * (tau[:-1] + tau[1:]))[:, None]
-        O = (-w[1:-1])[:, None] / L + (L / mbar**2) * (0.25 * tau[1:-1])[:, None]
-        self.l, self.s = np.zeros_like(D), np.zeros_like(O)
-        self.l[0] = np.sqrt(D[0])
-        for k in range(1, len(D)):
-            self.s[k - 1] = O[k - 1] / self.l[k - 1]
-            self.l[k] = np.sqrt(D[k] - self.s[k - 1] ** 2)
-
-    def _cells(self, X):
-        n, d = self.fs.n, self.fs.d
-        return np.stack([self.fs.B @ x.reshape(n, d) for x in X]).reshape(len(X), -1)
-
-    def to_p(self, U):
-        Y = np.zeros_like(U)
-        Y[-1] = U[-1] / self.l[-1]
-        for k in range(len(U) - 2, -1, -1):
-            Y[k] = (U[k] - self.s[k] * Y[k + 1]) / self.l[k]
-        return self.offset + self._cells(Y @ self.V.T)
-
-    def to_u(self, P):
-        n, d = self.fs.n, self.fs.d
-        X = np.stack([self.fs._Blu.solve((p - o).reshape(n, d)) for p, o in zip(P, self.offset)])
-        Y = X.reshape(len(P), -1) @ self.V
-        out = self.l * Y
-        out[:-1] += self.s * Y[1:]
-        return out
-
-    def grad_u(self, G):
-        n, d = self.fs.n, self.fs.d
-        H = np.stack([self.fs.B.T @ g.reshape(n, d) for g in G]).reshape(len(G), -1) @ self.V
-        H[:, self.null] = 0.0
-        Y = np.zeros_like(H)
-        Y[0] = H[0] / self.l[0]
-        for k in range(1, len(H)):
-            Y[k] = (H[k] - self.s[k - 1] * Y[k - 1]) / self.l[k]
-        return Y
 
 
 def main():
@@ -152,19 +104,16 @@ def main():
     print(f"string: {st.iteration} iterations, barrier {st.barrier:.6f} (energy), {K} images; "
           f"its path's action (quad {args.quad}) {S_str / st.barrier:.4f} x barrier "
           f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    # "modal": the package's default for the fluid (FluidSystem.preconditioner ->
+    # ModalPreconditioner, the eigenmodes of R at A); "images": the tridiagonal in the images
     if which == "modal":
-        lam, V = np.linalg.eigh(fs.friction_matrix(st.mass[0]).toarray())
-        null = lam < 1e-9 * lam.max()
-        lam = np.where(null, 1.0, lam)
-        mbar = float(st.mass[0].mean())
-        holder = [path]
-        M.Preconditioner = lambda t, *a, **k: Modal(t, fs, holder[0].P[1:-1], V, lam, null, mbar)
+        pre = lambda p: ModalPreconditioner(fs, p.tau, p.P[1:-1], *fs.modes())  # noqa: E731
+    else:
+        pre = lambda p: M.Preconditioner(p.tau)  # noqa: E731
     t0, its, prev = time.perf_counter(), 0, None
     for r in range(rounds):
-        if which == "modal":
-            holder[0] = path
         res = M.minimize_action(path, fs, qB=st.mass[-1], rounds=1, inner=args.inner, mu=100.0,
-                                exact=True, quad=args.quad)
+                                exact=True, quad=args.quad, preconditioner=pre)
         path, its = res.path, its + res.iterations
         X = np.hstack([path.Q, path.P])
         dl = np.linalg.norm(np.diff(X, axis=0), axis=1)

@@ -132,6 +132,13 @@ class System:
     def weights(self, nq, np_):
         return np.ones(nq), np.ones(np_)
 
+    def preconditioner(self, path):
+        """The change of variables of the interior momenta for a round that starts at
+        ``path`` (an object with ``to_u``, ``to_p``, ``grad_u`` as :class:`Preconditioner`):
+        by default :class:`Preconditioner` of its durations; the fluid's system returns
+        its per-mode one (:class:`pyworkflow.path.mam_fluid.ModalPreconditioner`)."""
+        return Preconditioner(path.tau)
+
 
 @dataclass
 class Path:
@@ -471,7 +478,7 @@ def lbfgs(fun, x0, maxiter: int, gtol: float = 1e-12, memory: int = 20):
     return x, f, it
 
 
-def _objective_u(z, prob: Problem, pre: Preconditioner):
+def _objective_u(z, prob: Problem, pre):
     npp = len(prob.pA)
     n = (prob.K - 2) * npp
     U = z[:n].reshape(prob.K - 2, npp)
@@ -488,19 +495,23 @@ def _objective_u(z, prob: Problem, pre: Preconditioner):
 def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inner: int = 300,
                     gtol: float = 1e-9, gap_tol: float = 1e-8, stol: float = 1e-10,
                     mu: float = None, spread: bool = False, lam=None, exact: bool = False,
-                    quad: int = QUAD) -> Result:
+                    quad: int = QUAD, preconditioner=None) -> Result:
     """Minimize the discrete action from ``path0`` (its first and last momenta and its
     first masses stay; the last masses are held at ``qB``, default ``path0.Q[-1]``).
 
     Rounds of L-BFGS (:func:`lbfgs`, ``inner`` iterations at most; momenta preconditioned by
-    :class:`Preconditioner`) on the augmented Lagrangian, each followed by the
+    ``preconditioner``, default :meth:`System.preconditioner`) on the augmented Lagrangian, each followed by the
     multiplier update lam += mu g (mu raised 10x when the gap fell by less than 4x) and,
     with ``spread``, :func:`redistribute`.  Converged when the relative end gap is below
     ``gap_tol`` and the action changed by less than ``stol`` (relative) over a round.  ``mu``: the
     initial penalty (default 10 S_0 / |q_B - q_A|^2); ``lam`` the initial multiplier
     (default 0): a run continued from a :class:`Result` passes its ``lam`` and ``mu``,
     and gives the same numbers as one run with the rounds together.  ``quad``: the
-    segments' quadrature (:func:`quadrature`)."""
+    segments' quadrature (:func:`quadrature`).  ``preconditioner``: a callable path ->
+    the change of variables of the momenta for the round that starts there (to_u, to_p,
+    grad_u as :class:`Preconditioner`); default ``system.preconditioner``
+    (:meth:`System.preconditioner`)."""
+    make_pre = system.preconditioner if preconditioner is None else preconditioner
     qB = np.asarray(path0.Q[-1] if qB is None else qB, dtype=float)
     K = len(path0.P)
     span = max(float(np.linalg.norm(qB - path0.Q[0])), 1e-300)
@@ -514,7 +525,7 @@ def minimize_action(path0: Path, system: System, qB=None, rounds: int = 30, inne
     npp = len(prob.pA)
     n = (K - 2) * npp
     for _ in range(rounds):
-        pre = Preconditioner(path.tau)
+        pre = make_pre(path)
         z0 = prob.pack(path)
         z0[:n] = pre.to_u(path.P[1:-1]).ravel()
         x, _, nit = lbfgs(lambda v: _objective_u(v, prob, pre), z0, inner, gtol)

@@ -19,6 +19,14 @@
   conserves the total momentum, so the momenta's gradient is projected on zero total per
   image (L-BFGS then keeps every image's total momentum).
 
+The momenta are preconditioned per eigenmode of the friction matrix
+(:class:`ModalPreconditioner`, :meth:`FluidSystem.preconditioner`): the images' tridiagonal
+of :class:`pyworkflow.path.mam.Preconditioner` treats every direction of the momenta
+alike, while the noise metric B R B^T spans the friction's spectrum (the kinetic term
+weighs a mode by 1 / lambda, the friction's by lambda); measured on the tiny scene at
+c = 0, 7 images (analysis/study_mam_fluid.py): 1.1202 x the barrier after 300 L-BFGS
+iterations with the images' one, 1.0851 x (settled) with the per-mode one.
+
 Needs the array engine (``path.engine = "array"``): F^C, mu and the friction as JAX
 functions of the masses.
 """
@@ -29,14 +37,96 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from pyworkflow.path.mam import Infeasible, System
+from pyworkflow.path.mam import Infeasible, Preconditioner, System
+
+MODAL_MAX = 6400  # N d at most for the per-mode preconditioner: its dense eigenvectors of
+# R take (N d)^2 doubles (328 MB at the limit); above it the images' tridiagonal one
+
+
+class ModalPreconditioner:
+    """The change of variables u <-> p of the interior momenta for one round of
+    :func:`pyworkflow.path.mam.minimize_action`, per eigenmode of the friction matrix.
+
+    Coordinates: the particle-noise coordinates x_k = B^-1 (p_k - o_k) of image k
+    (B the remap, per component; o_k = B of the uniform velocity carrying image k's total
+    momentum), and y_k = V^T x_k with R(m_ref) = V diag(lambda) V^T (dense, N d modes;
+    the d null modes, uniform velocity, are frozen: they carry the total momentum, which
+    the noise conserves).  Per mode j the quadratic model of the action's Hessian over
+    the interior images k = 1 .. K-2 (end variations zero),
+
+        y^T H_j y = sum_k (y_{k+1} - y_k)^2 / (lambda_j tau_k)
+                    + (lambda_j / mbar^2) tau_k ((y_k + y_{k+1}) / 2)^2,
+
+    i.e. in the momenta the kinetic term |dp|^2_a / tau (a = B R B^T) plus the friction
+    term tau |B R v|^2_a with v = x / mbar (the cross term telescopes), is tridiagonal;
+    u = U_j y with U_j upper bidiagonal, U_j^T U_j = H_j (Cholesky).  So
+    |delta u|^2 = sum_k [|delta x_{k+1} - delta x_k|^2_{R^+} / tau_k
+    + (tau_k / mbar^2) |(delta x_k + delta x_{k+1}) / 2|^2_R] (tests/test_mam_fluid.py).
+
+    Shapes: ``tau`` (K-1,) durations (time); ``P`` (K-2, N d) the round's interior
+    momenta (momentum; only their totals are used, the offsets o_k); ``lam`` (N d,)
+    eigenvalues of R (friction, mass / time; null modes replaced by 1) and ``V`` (N d,
+    N d) eigenvectors (columns); ``null`` (N d,) bool; ``mbar`` the mean cell mass at the
+    reference (mass).  u (K-2, N d) has units sqrt(energy)."""
+
+    def __init__(self, fs, tau, P, lam, V, null, mbar):
+        self.fs, self.V, self.null = fs, V, null
+        n, d = fs.n, fs.d
+        tau = np.asarray(tau, dtype=float)
+        tot = P.reshape(len(P), n, d).sum(axis=1)
+        self.offset = np.stack([fs.B @ np.broadcast_to(t / n, (n, d)) for t in tot]).reshape(len(P), -1)
+        w = 1.0 / tau
+        L = lam[None, :]
+        # H_j: diagonal D (K-2, N d) and super-diagonal O (K-3, N d)
+        D = (w[:-1] + w[1:])[:, None] / L + (L / mbar**2) * (0.25 * (tau[:-1] + tau[1:]))[:, None]
+        O = (-w[1:-1])[:, None] / L + (L / mbar**2) * (0.25 * tau[1:-1])[:, None]
+        self.l, self.s = np.zeros_like(D), np.zeros_like(O)  # U: diagonal l, super-diagonal s
+        self.l[0] = np.sqrt(D[0])
+        for k in range(1, len(D)):
+            self.s[k - 1] = O[k - 1] / self.l[k - 1]
+            self.l[k] = np.sqrt(D[k] - self.s[k - 1] ** 2)
+
+    def _cells(self, X):
+        """B x per row (K-2, N d) -> (K-2, N d)."""
+        n, d = self.fs.n, self.fs.d
+        return np.stack([self.fs.B @ x.reshape(n, d) for x in X]).reshape(len(X), -1)
+
+    def to_p(self, U):
+        """p = o + B V U^-1 u, (K-2, N d) -> (K-2, N d)."""
+        Y = np.zeros_like(U)
+        Y[-1] = U[-1] / self.l[-1]
+        for k in range(len(U) - 2, -1, -1):
+            Y[k] = (U[k] - self.s[k] * Y[k + 1]) / self.l[k]
+        return self.offset + self._cells(Y @ self.V.T)
+
+    def to_u(self, P):
+        """u = U V^T B^-1 (p - o), (K-2, N d) -> (K-2, N d)."""
+        n, d = self.fs.n, self.fs.d
+        X = np.stack([self.fs._Blu.solve(np.ascontiguousarray((p - o).reshape(n, d)))
+                      for p, o in zip(P, self.offset)])
+        Y = X.reshape(len(P), -1) @ self.V
+        out = self.l * Y
+        out[:-1] += self.s * Y[1:]
+        return out
+
+    def grad_u(self, G):
+        """d/du of a function whose gradient in p is G (K-2, N d): U^-T V^T B^T G, the
+        null modes' entries zero (the totals stay)."""
+        n, d = self.fs.n, self.fs.d
+        H = np.stack([self.fs.B.T @ g.reshape(n, d) for g in G]).reshape(len(G), -1) @ self.V
+        H[:, self.null] = 0.0
+        Y = np.zeros_like(H)
+        Y[0] = H[0] / self.l[0]
+        for k in range(1, len(H)):
+            Y[k] = (H[k] - self.s[k - 1] * Y[k - 1]) / self.l[k]
+        return Y
 
 
 class FluidSystem(System):
     """The fields of ``flow`` (a :class:`pyworkflow.fixedpos.flow.Flow` whose engine is a
     :class:`pyworkflow.arrays.engine.ArrayEngine`) as a :class:`System`."""
 
-    def __init__(self, flow):
+    def __init__(self, flow, modal: bool = True):
         import jax
         import jax.numpy as jnp
         from jax.experimental import sparse as jsp
@@ -102,6 +192,7 @@ class FluidSystem(System):
         self._gamma = jax.jit(gamma)
         self._friction = jax.jit(jax.vmap(friction))
         self._ref = None
+        self.modal = bool(modal)  # the per-mode preconditioner (:meth:`preconditioner`)
         self.evaluations = 0
 
     # -- the mass equation -------------------------------------------------------
@@ -164,10 +255,36 @@ class FluidSystem(System):
     def reference(self, m):
         """Factorize R(m) (one particle grounded): the preconditioner of every later
         solve (R depends on the masses only through gamma ~ m_i m_j / (rho_i rho_j) and
-        eta(rho): measured 7 % between a vapor and a droplet image of shear-2d)."""
+        eta(rho): measured 7 % between a vapor and a droplet image of shear-2d).  The
+        masses m (N,) are also the reference of :meth:`modes`."""
         d = self.d
+        self._ref_mass = np.array(m, dtype=float)
+        self._modes = None
         self._ref = spla.splu(self.friction_matrix(m)[d:, d:].tocsc(), permc_spec="MMD_AT_PLUS_A",
                               options=dict(SymmetricMode=True))
+
+    def modes(self):
+        """The eigen-decomposition of R at the reference masses (:meth:`reference`):
+        (lam (N d,) with the null modes set to 1, V (N d, N d), null (N d,) bool, mbar the
+        mean reference cell mass), computed once (dense, N d <= MODAL_MAX)."""
+        if getattr(self, "_modes", None) is None:
+            m = self._ref_mass
+            lam, V = np.linalg.eigh(self.friction_matrix(m).toarray())
+            null = lam < 1e-9 * lam.max()
+            self._modes = (np.where(null, 1.0, lam), V, null, float(m.mean()))
+        return self._modes
+
+    def preconditioner(self, path):
+        """The change of variables of the momenta for a round starting at ``path``:
+        :class:`ModalPreconditioner` (N d <= MODAL_MAX, the reference made by
+        :meth:`reference` or at the path's first image), else the images' tridiagonal
+        :class:`pyworkflow.path.mam.Preconditioner` (``modal = False`` forces it)."""
+        if not self.modal or self.n * self.d > MODAL_MAX:
+            return Preconditioner(path.tau)
+        if getattr(self, "_ref", None) is None:
+            self.reference(path.Q[0])
+        lam, V, null, mbar = self.modes()
+        return ModalPreconditioner(self, path.tau, path.P[1:-1], lam, V, null, mbar)
 
     def _precondition(self, X):
         """The reference R^+ applied to each row of X (K, N d), rows of zero total."""
