@@ -111,3 +111,81 @@ def test_action_gradient_against_finite_differences(system):
     # the momenta's gradient has no total-momentum part: each image keeps its total
     gP = g[:n].reshape(K - 2, fs.n, fs.d)
     assert np.max(np.abs(gP.sum(axis=1))) < 1e-10 * np.max(np.abs(gP)) * fs.n
+
+
+def _modal_setup(su, fs, K=5, seed=3):
+    """A path of K images (tau random in [0.5, 3]) and its round's preconditioner, with
+    the reference at the first image."""
+    M_, P_ = _images(su, K)
+    tau = np.random.default_rng(seed).uniform(0.5, 3.0, K - 1)
+    P0 = P_.reshape(K, -1)
+    path = M.Path(M.integrate_q(M_[0], P0, tau, fs), P0, tau)
+    fs.reference(M_[0])
+    return M_, path, fs.preconditioner(path)
+
+
+def test_modal_preconditioner_is_the_dense_quadratic_form(system):
+    """The per-mode change of variables (ModalPreconditioner, the fluid's default)
+    against its definition written image by image with dense matrices: for a variation
+    delta u (null modes zero) and delta p = to_p(u0 + delta u) - to_p(u0),
+
+        |delta u|^2 = sum_k |dx_{k+1} - dx_k|^2_{R^+} / tau_k
+                      + (tau_k / mbar^2) |(dx_k + dx_{k+1}) / 2|^2_R,
+
+    dx = B^-1 delta p (the end images' variations zero; R^+ the dense pseudo-inverse of
+    the assembled friction matrix at the reference, not its eigenvectors), so the
+    preconditioner's metric is symmetric positive definite on the momenta of fixed
+    totals; to_u inverts to_p; grad_u is the adjoint (grad_u(G) . delta u = G . delta p);
+    a step along grad_u keeps every image's total momentum (the noise conserves it)."""
+    from pyworkflow.path.mam_fluid import ModalPreconditioner
+
+    su, fs = system
+    M_, path, pre = _modal_setup(su, fs)
+    assert isinstance(pre, ModalPreconditioner)
+    K, n, d = len(path.P), fs.n, fs.d
+    Pi = path.P[1:-1]
+    u0 = pre.to_u(Pi)
+    np.testing.assert_allclose(pre.to_p(u0), Pi, rtol=0, atol=1e-11 * np.max(np.abs(Pi)))
+    rng = np.random.default_rng(4)
+    du = rng.standard_normal(u0.shape)
+    du[:, pre.null] = 0.0
+    dP = pre.to_p(u0 + du) - pre.to_p(u0)
+    R = fs.friction_matrix(M_[0]).toarray()
+    Rp = np.linalg.pinv(R, rcond=1e-9, hermitian=True)
+    mbar = float(M_[0].mean())
+    B = su.flow.g.B.tocsc()
+    X = np.zeros((K, n * d))
+    X[1:-1] = [spla.spsolve(B, p.reshape(n, d)).ravel() for p in dP]
+    dX, Xm = np.diff(X, axis=0), 0.5 * (X[1:] + X[:-1])
+    form = sum(dX[k] @ Rp @ dX[k] / path.tau[k] + path.tau[k] / mbar**2 * (Xm[k] @ R @ Xm[k])
+               for k in range(K - 1))
+    assert abs(form - np.sum(du * du)) < 1e-8 * np.sum(du * du)
+    G = rng.standard_normal(Pi.shape)
+    gu = pre.grad_u(G)
+    assert abs(np.sum(gu * du) - np.sum(G * dP)) < 1e-9 * np.sqrt(np.sum(gu * gu) * np.sum(du * du))
+    step = pre.to_p(u0 - gu) - Pi  # the unpreconditioned-descent step in u, seen in p
+    tot = step.reshape(K - 2, n, d).sum(axis=1)
+    assert np.max(np.abs(tot)) < 1e-10 * np.max(np.abs(step)) * n
+
+
+@pytest.mark.parametrize("system", ["plain"], indirect=True)
+def test_modal_preconditioner_lowers_the_action_faster_than_the_images_one(system, tiny_path):
+    """From the string's path of the tiny scene at c = 0 (7 images; its action 10.5x the
+    barrier with the mass equation's durations), a few L-BFGS iterations with the
+    per-mode preconditioner (the fluid's default) lower S further than as many with the
+    images' tridiagonal one (pyworkflow.path.mam.Preconditioner): measured 12 iterations
+    of each, S 0.5xx against 0.6xx (barrier 0.419)."""
+    from pyworkflow.path.action import path_action
+
+    su, fs = system
+    st = tiny_path["state"]
+    K = len(st.mass)
+    fs.reference(st.mass[0])
+    pa = path_action(su.flow, st.mass, st.momentum)
+    tau = np.where(np.isfinite(pa.dt) & (pa.dt > 0), pa.dt, 1.0)
+    P0 = np.array(st.momentum).reshape(K, -1)
+    path = M.Path(M.integrate_q(st.mass[0], P0, tau, fs), P0, tau)
+    kw = dict(qB=st.mass[-1], rounds=1, inner=12, mu=100.0)
+    modal = M.minimize_action(path, fs, **kw)
+    images = M.minimize_action(path, fs, preconditioner=lambda p: M.Preconditioner(p.tau), **kw)
+    assert modal.S < 0.9 * images.S, (modal.S, images.S)

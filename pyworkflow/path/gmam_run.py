@@ -8,8 +8,15 @@ the fixed-position fields (DESIGN.md §8, issue 22), from the string's path.
    kept, the segment durations from the mass equation as :func:`pyworkflow.path.action.
    path_action` finds them, the masses integrated from the momenta), and the discrete
    action is minimized over the momenta and durations on the array engine's drift
-   (:class:`pyworkflow.path.mam_fluid.FluidSystem`), one round of ``path.gmam_inner``
-   L-BFGS iterations after another, up to ``path.gmam_rounds``.
+   (:class:`pyworkflow.path.mam_fluid.FluidSystem`, the momenta preconditioned per
+   eigenmode of the friction, :class:`pyworkflow.path.mam_fluid.ModalPreconditioner`),
+   one round of ``path.gmam_inner`` L-BFGS iterations after another, up to
+   ``path.gmam_rounds``.  The end masses q_B are held exactly (the last interior
+   image's momentum corrected by the dense C^+, :meth:`pyworkflow.path.mam.Problem.
+   unpack_exact`) up to N d = ``EXACT_MAX`` momenta, by the augmented Lagrangian above:
+   measured on the tiny scene at c = 0, 7 images, rounds of 100, the Lagrangian's end
+   gap stalled at 7e-3 while its penalty rose to 1e9 and S wandered (1.082, 1.086, 1.072,
+   1.082, 1.079, 1.121, 1.123, 1.257 x the barrier after 1 .. 8 rounds).
 3. After every round the file ``OUT`` is written (a checkpoint: the path, the
    multiplier and penalty of the end condition, the segment durations, the history); ``--resume`` continues
    from it with the same numbers as an uninterrupted run.  Converged when the end
@@ -24,7 +31,8 @@ string's path's action by :func:`pyworkflow.path.action.path_action`), ``crossin
 (the image from which the rest of the path adds less than 1e-3 of S: where the path has
 crossed into the basin of B; the quasi-potential barrier is the action up to it,
 attribute ``quasi_potential``), ``lam``, ``tau`` (the durations, (K-1,)), ``mu``,
-``gap``, ``rounds``, ``quad`` (the segments' quadrature, :func:`pyworkflow.path.mam.
+``gap``, ``rounds``, ``exact`` (the end condition built in, else the Lagrangian;
+a file without it: the Lagrangian), ``quad`` (the segments' quadrature, :func:`pyworkflow.path.mam.
 quadrature`: 3 Gauss-Legendre nodes; a file without it was made with the midpoint rule,
 0, and resumes with it).  ``barrier`` is
 H at the highest image minus H at A along the minimum action path, as for the string.
@@ -87,7 +95,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
     from pyworkflow.path import mam as M
     from pyworkflow.path.action import path_action
     from pyworkflow.path.driver import check_output, run_path
-    from pyworkflow.path.mam_fluid import FluidSystem
+    from pyworkflow.path.mam_fluid import EXACT_MAX, FluidSystem
     from pyworkflow.path.setup import setup
     from pyworkflow.runtime import parallel
 
@@ -121,6 +129,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
             done, hist = int(old.mam["rounds"]), {k: list(v) for k, v in old.history.items()}
             S_string = float(old.mam["action_string"])
             quad = int(old.mam.get("quad", 0))  # files before the quadrature: the midpoint rule
+            exact = bool(old.mam.get("exact", False))  # files before it: the Lagrangian
         else:
             pa = path_action(su.flow, st.mass, st.momentum)
             S_string = pa.S_uphill + pa.S_downhill
@@ -130,6 +139,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
             path = M.Path(M.integrate_q(st.mass[0], P0, tau, fs), P0, tau)
             lam, mu, done = None, 100.0, 0
             quad = M.QUAD
+            exact = fs.n * fs.d <= EXACT_MAX
             hist = {"residual": [], "barrier": [], "wall_time": []}
         qB = st.mass[-1]
         t0 = time.perf_counter() - (hist["wall_time"][-1] if hist["wall_time"] else 0.0)
@@ -140,7 +150,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         with SignalGuard(defer=True) as guard:
             while done < rounds:
                 r = M.minimize_action(path, fs, qB=qB, rounds=1, inner=scene.path.gmam_inner,
-                                      mu=mu, lam=lam, quad=quad)
+                                      mu=mu, lam=lam, quad=quad, exact=exact)
                 prev = hist["barrier"][-1] if hist["barrier"] else np.inf
                 path, lam, mu, done = r.path, r.lam, r.mu, done + 1
                 change = abs(r.S - prev) / max(abs(r.S), 1e-300)
@@ -151,7 +161,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
                 converged = (r.gap < GAP_TOL and change < scene.path.gmam_tol
                              and spread <= SPREAD_MAX)
                 state = _state(su, fs, st, scene, path, r, lam, mu, done, hist, S_string, converged,
-                               quad)
+                               quad, exact)
                 pathfile.write(out, state)
                 if bar is not None:
                     bar.update(1)
@@ -174,7 +184,7 @@ def run_gmam(scene: Scene, out, resume=False, quiet=False, max_iter=None):
         su.close()
 
 
-def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converged, quad):
+def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converged, quad, exact):
     """The path file's state of a gMAM path (energies by the scene's flow)."""
     from pyworkflow.path import mam as M
 
@@ -197,5 +207,6 @@ def _state(su, fs, st, scene, path, r, lam, mu, rounds, hist, S_string, converge
         stabilize=su.engine.stabilize, action=float(np.sum(dS)), time=path.time,
         mam={"lam": np.asarray(lam, dtype=float), "tau": np.asarray(path.tau, dtype=float), "mu": float(mu), "gap": float(r.gap),
              "rounds": int(rounds), "action_string": float(S_string), "crossing": kc,
-             "quasi_potential": float(np.sum(dS[:kc])), "quad": int(quad)},
+             "quasi_potential": float(np.sum(dS[:kc])), "quad": int(quad),
+             "exact": bool(exact)},
         phase="final" if converged else "gmam")

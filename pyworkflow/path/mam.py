@@ -56,7 +56,9 @@ iterations, but 7x less accurate at 40 within 20,000 iterations, so the Lagrangi
 the default).  Minimized by L-BFGS with the exact gradient of the discrete action
 (:func:`objective`; the chain rule through the nodes' states and the adjoint of the
 cumulative sum), the momenta preconditioned by the action's stiff part
-(:class:`Preconditioner`).  The durations are free, so the images place themselves
+(:meth:`System.preconditioner`: by default :class:`Preconditioner`, the tridiagonal of
+the kinetic term in the images; the fluid's, per eigenmode of its friction matrix,
+:class:`pyworkflow.path.mam_fluid.ModalPreconditioner`).  The durations are free, so the images place themselves
 (measured: arc lengths within 0.04-5.5 of their mean on the linear test system);
 :func:`redistribute` (equal arc length between rounds, ``spread=True``) is available but
 measured worse there (the time interpolation perturbs the path more than the optimizer

@@ -39,6 +39,8 @@ import scipy.sparse.linalg as spla
 
 from pyworkflow.path.mam import Infeasible, Preconditioner, System
 
+EXACT_MAX = 8000  # N d at most for the exact end condition (the dense C^+ of
+# pyworkflow.path.mam.Problem.unpack_exact, (N d) x N doubles); above it the Lagrangian
 MODAL_MAX = 6400  # N d at most for the per-mode preconditioner: its dense eigenvectors of
 # R take (N d)^2 doubles (328 MB at the limit); above it the images' tridiagonal one
 
@@ -222,7 +224,7 @@ class FluidSystem(System):
         """The pseudo-inverse of C on momenta of zero total (dense: small scenes; the
         exact end condition of :meth:`pyworkflow.path.mam.Problem.unpack_exact`)."""
         if getattr(self, "_Cp", None) is None:
-            if npp > 8000:
+            if npp > EXACT_MAX:
                 raise ValueError(f"the exact end condition needs a dense C^+ of {npp} momenta: "
                                  f"use the augmented Lagrangian (exact=False)")
             Cz = self.C(self.project_p(np.eye(npp))).T  # C on zero-total momenta, (N, N d)
