@@ -173,8 +173,9 @@ def test_modal_preconditioner_lowers_the_action_faster_than_the_images_one(syste
     """From the string's path of the tiny scene at c = 0 (7 images; its action 10.5x the
     barrier with the mass equation's durations), a few L-BFGS iterations with the
     per-mode preconditioner (the fluid's default) lower S further than as many with the
-    images' tridiagonal one (pyworkflow.path.mam.Preconditioner): measured 12 iterations
-    of each, S 0.5xx against 0.6xx (barrier 0.419)."""
+    images' tridiagonal one (pyworkflow.path.mam.Preconditioner): measured after 4, 6,
+    8, 12 iterations of each 0.94, 0.89, 0.835, 0.80 x (8: S 0.5448 against 0.6522; the
+    barrier 0.419; the start 10.5x the barrier by the Gauss rule)."""
     from pyworkflow.path.action import path_action
 
     su, fs = system
@@ -185,7 +186,7 @@ def test_modal_preconditioner_lowers_the_action_faster_than_the_images_one(syste
     tau = np.where(np.isfinite(pa.dt) & (pa.dt > 0), pa.dt, 1.0)
     P0 = np.array(st.momentum).reshape(K, -1)
     path = M.Path(M.integrate_q(st.mass[0], P0, tau, fs), P0, tau)
-    kw = dict(qB=st.mass[-1], rounds=1, inner=12, mu=100.0)
+    kw = dict(qB=st.mass[-1], rounds=1, inner=8, mu=100.0)
     modal = M.minimize_action(path, fs, **kw)
     images = M.minimize_action(path, fs, preconditioner=lambda p: M.Preconditioner(p.tau), **kw)
     assert modal.S < 0.9 * images.S, (modal.S, images.S)
