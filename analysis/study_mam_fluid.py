@@ -38,8 +38,9 @@ converged with 0.419266):
 
 every value above the barrier and falling with the images; at 7 images S settled (the
 last 200 iterations changed it by 9.7e-5 relative), at 13 and 25 it still falls by 1e-3
-relative per 100 iterations.  With the package's preconditioner ("images", what
-gmam_run uses) the Gauss rule also stays above: 1.1297, 1.1220, 1.1202 after 100, 200,
+relative per 100 iterations.  With the images' tridiagonal preconditioner ("images",
+what gmam_run used before the per-mode one moved into the package) the Gauss rule also
+stays above: 1.1297, 1.1220, 1.1202 after 100, 200,
 300 iterations (the midpoint rule: 1.262 ... 1.242 after 600).  The images sample the saddle (13: H - H_A = 0.4164,
 0.4148 at images 4, 5; 25: 0.4191 at image 9) and the action up to there matches it
 (13: 0.4229 up to image 4; 25: 0.4198 up to image 9); at 25 images most of the rest,
@@ -47,6 +48,11 @@ gmam_run uses) the Gauss rule also stays above: 1.1297, 1.1220, 1.1202 after 100
 reaches in infinite time).  The same rule on the double well across its saddle
 (tests/test_mam.py) converges from above: 1.0392, 1.0105, 1.0026, 1.0012, 1.0003 x at 5,
 7, 13, 25, 49 images.
+
+The move into the package (mam_fluid.ModalPreconditioner) changed no number: S 0.583920
+after 10 iterations at 7 images with the study's former class and with the package's.
+The command line's runs (the end masses exact, rounds of 100): analysis/
+study_mam_fluid_cli.py, README "On the fluid at c = 0".
 
     .venv/bin/python analysis/study_mam_fluid.py modal 20 --images 7 --inner 200 --stol 1e-4
     .venv/bin/python analysis/study_mam_fluid.py modal 6 --images 13     # ~2.5 min per round
