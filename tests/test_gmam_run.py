@@ -2,9 +2,9 @@
 scene: the string first (its own file beside the output), then rounds of the
 constrained minimum action method on the array engine's drift, a checkpoint per round.
 
-Checked: the file's method, action and time; the saved path satisfies the mass
-equation exactly (it is built from it: to round-off) and keeps each image's total
-momentum; an unconverged run exits 2 and says so; --resume after one round gives the
+Checked: the file's method, action and time; the path ends on B's masses (the exact
+end condition); the saved path satisfies the mass equation exactly (it is built from
+it: to round-off) and keeps each image's total momentum; an unconverged run exits 2 and says so; --resume after one round gives the
 two-round file bit for bit; bad values of the method's keys are one-line errors."""
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ def test_gmam_file_has_the_method_action_and_an_admissible_path(two_rounds):
     with h5py.File(out.replace(".h5", "-string.h5"), "r") as f:
         assert f.attrs["method"] == "string"
         P_string = f["images/momentum"][...]
+        M_B = f["images/mass"][-1]
     from pyworkflow.config import scene as S
     from pyworkflow.fixedpos.remap import Geometry
 
@@ -62,6 +63,7 @@ def test_gmam_file_has_the_method_action_and_an_admissible_path(two_rounds):
         tau = f["mam/tau"][...]
         assert f.attrs["iteration"] == 2 and len(f["history/barrier"]) == 2
         assert f["mam"].attrs["quad"] == 3  # the segments' rule: 3 Gauss-Legendre nodes
+        assert f["mam"].attrs["exact"]  # the end masses built in (400 particles: dense C^+)
         assert f["history/barrier"][-1] == S_
     assert np.isfinite(S_) and S_ > 0
     np.testing.assert_allclose(np.diff(t), tau, rtol=1e-12)
@@ -70,6 +72,9 @@ def test_gmam_file_has_the_method_action_and_an_admissible_path(two_rounds):
     rate = -sum((g.Q[b] @ Pm[:, :, b].T).T for b in range(2))
     mass = np.diff(M_, axis=0) - tau[:, None] * rate
     assert np.max(np.abs(mass)) < 1e-12 * np.max(np.abs(np.diff(M_, axis=0)))
+    # the path ends on B's masses (the exact end condition; the augmented Lagrangian left
+    # a relative gap of 9e-3 after 3 rounds of 100 on the 7-image scene, 7e-3 after 7)
+    np.testing.assert_allclose(M_[-1], M_B, rtol=0, atol=1e-12 * np.max(np.abs(M_B - M_[0])) * len(M_B))
     # every image keeps the total momentum of the string's image it started from
     np.testing.assert_allclose(P_.sum(axis=1), P_string.sum(axis=1), atol=1e-10)
 
