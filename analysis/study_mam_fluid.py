@@ -4,9 +4,11 @@ tests/conftest.py at c = 0 (400 particles, 7 images by default, a gradient syste
 action equals the barrier in the continuum limit), from the string's path, with two
 preconditioners of the momenta:
 
-* "images": the package's (pyworkflow.path.mam.Preconditioner, tridiagonal in the images);
-* "modal": per eigenmode lambda of the friction matrix R at A, the tridiagonal in the
-  images of the kinetic term (1/lambda) sum |dx|^2 / tau plus the friction term
+* "images": pyworkflow.path.mam.Preconditioner, tridiagonal in the images (the package's
+  default before the per-mode one; still the fallback above mam_fluid.MODAL_MAX);
+* "modal": pyworkflow.path.mam_fluid.ModalPreconditioner (what `path --method gmam` uses
+  on the fluid): per eigenmode lambda of the friction matrix R at A, the tridiagonal in
+  the images of the kinetic term (1/lambda) sum |dx|^2 / tau plus the friction term
   (lambda tau / m^2) |xbar|^2 (x = B^-1 P, the particle-noise coordinates).
 
 Printed per round (``--inner`` L-BFGS iterations, 100): S and S / barrier (the string's
@@ -36,8 +38,9 @@ converged with 0.419266):
 
 every value above the barrier and falling with the images; at 7 images S settled (the
 last 200 iterations changed it by 9.7e-5 relative), at 13 and 25 it still falls by 1e-3
-relative per 100 iterations.  With the package's preconditioner ("images", what
-gmam_run uses) the Gauss rule also stays above: 1.1297, 1.1220, 1.1202 after 100, 200,
+relative per 100 iterations.  With the images' tridiagonal preconditioner ("images",
+what gmam_run used before the per-mode one moved into the package) the Gauss rule also
+stays above: 1.1297, 1.1220, 1.1202 after 100, 200,
 300 iterations (the midpoint rule: 1.262 ... 1.242 after 600).  The images sample the saddle (13: H - H_A = 0.4164,
 0.4148 at images 4, 5; 25: 0.4191 at image 9) and the action up to there matches it
 (13: 0.4229 up to image 4; 25: 0.4198 up to image 9); at 25 images most of the rest,
@@ -45,6 +48,11 @@ gmam_run uses) the Gauss rule also stays above: 1.1297, 1.1220, 1.1202 after 100
 reaches in infinite time).  The same rule on the double well across its saddle
 (tests/test_mam.py) converges from above: 1.0392, 1.0105, 1.0026, 1.0012, 1.0003 x at 5,
 7, 13, 25, 49 images.
+
+The move into the package (mam_fluid.ModalPreconditioner) changed no number: S 0.583920
+after 10 iterations at 7 images with the study's former class and with the package's.
+The command line's runs (the end masses exact, rounds of 100): analysis/
+study_mam_fluid_cli.py, README "On the fluid at c = 0".
 
     .venv/bin/python analysis/study_mam_fluid.py modal 20 --images 7 --inner 200 --stol 1e-4
     .venv/bin/python analysis/study_mam_fluid.py modal 6 --images 13     # ~2.5 min per round
@@ -70,58 +78,8 @@ from conftest import tiny_scene  # noqa: E402
 from pyworkflow.path import driver  # noqa: E402
 from pyworkflow.path import mam as M  # noqa: E402
 from pyworkflow.path.action import path_action  # noqa: E402
-from pyworkflow.path.mam_fluid import FluidSystem  # noqa: E402
+from pyworkflow.path.mam_fluid import FluidSystem, ModalPreconditioner  # noqa: E402
 from pyworkflow.path.setup import setup  # noqa: E402
-
-
-class Modal:
-    """p - offset = B V U_lambda^-1 u: V the eigenvectors of R at A (dense), per mode an
-    upper bidiagonal U with U^T U = T_kin / lambda + (lambda / m^2) T_avg over the
-    interior images; the two null modes (uniform velocity) are kept at zero."""
-
-    def __init__(self, tau, fs, P, V, lam, null, mbar):
-        self.fs, self.V, self.null = fs, V, null
-        n, d = fs.n, fs.d
-        tot = P.reshape(len(P), n, d).sum(axis=1)
-        self.offset = np.stack([fs.B @ np.broadcast_to(t / n, (n, d)) for t in tot]).reshape(len(P), -1)
-        w = 1.0 / tau
-        L = lam[None, :]
-        D = (w[:-1] + w[1:])[:, None] / L + (L / mbar**2) * (0.25 * (tau[:-1] + tau[1:]))[:, None]
-        O = (-w[1:-1])[:, None] / L + (L / mbar**2) * (0.25 * tau[1:-1])[:, None]
-        self.l, self.s = np.zeros_like(D), np.zeros_like(O)
-        self.l[0] = np.sqrt(D[0])
-        for k in range(1, len(D)):
-            self.s[k - 1] = O[k - 1] / self.l[k - 1]
-            self.l[k] = np.sqrt(D[k] - self.s[k - 1] ** 2)
-
-    def _cells(self, X):
-        n, d = self.fs.n, self.fs.d
-        return np.stack([self.fs.B @ x.reshape(n, d) for x in X]).reshape(len(X), -1)
-
-    def to_p(self, U):
-        Y = np.zeros_like(U)
-        Y[-1] = U[-1] / self.l[-1]
-        for k in range(len(U) - 2, -1, -1):
-            Y[k] = (U[k] - self.s[k] * Y[k + 1]) / self.l[k]
-        return self.offset + self._cells(Y @ self.V.T)
-
-    def to_u(self, P):
-        n, d = self.fs.n, self.fs.d
-        X = np.stack([self.fs._Blu.solve((p - o).reshape(n, d)) for p, o in zip(P, self.offset)])
-        Y = X.reshape(len(P), -1) @ self.V
-        out = self.l * Y
-        out[:-1] += self.s * Y[1:]
-        return out
-
-    def grad_u(self, G):
-        n, d = self.fs.n, self.fs.d
-        H = np.stack([self.fs.B.T @ g.reshape(n, d) for g in G]).reshape(len(G), -1) @ self.V
-        H[:, self.null] = 0.0
-        Y = np.zeros_like(H)
-        Y[0] = H[0] / self.l[0]
-        for k in range(1, len(H)):
-            Y[k] = (H[k] - self.s[k - 1] * Y[k - 1]) / self.l[k]
-        return Y
 
 
 def main():
@@ -152,19 +110,16 @@ def main():
     print(f"string: {st.iteration} iterations, barrier {st.barrier:.6f} (energy), {K} images; "
           f"its path's action (quad {args.quad}) {S_str / st.barrier:.4f} x barrier "
           f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    # "modal": the package's default for the fluid (FluidSystem.preconditioner ->
+    # ModalPreconditioner, the eigenmodes of R at A); "images": the tridiagonal in the images
     if which == "modal":
-        lam, V = np.linalg.eigh(fs.friction_matrix(st.mass[0]).toarray())
-        null = lam < 1e-9 * lam.max()
-        lam = np.where(null, 1.0, lam)
-        mbar = float(st.mass[0].mean())
-        holder = [path]
-        M.Preconditioner = lambda t, *a, **k: Modal(t, fs, holder[0].P[1:-1], V, lam, null, mbar)
+        pre = lambda p: ModalPreconditioner(fs, p.tau, p.P[1:-1], *fs.modes())  # noqa: E731
+    else:
+        pre = lambda p: M.Preconditioner(p.tau)  # noqa: E731
     t0, its, prev = time.perf_counter(), 0, None
     for r in range(rounds):
-        if which == "modal":
-            holder[0] = path
         res = M.minimize_action(path, fs, qB=st.mass[-1], rounds=1, inner=args.inner, mu=100.0,
-                                exact=True, quad=args.quad)
+                                exact=True, quad=args.quad, preconditioner=pre)
         path, its = res.path, its + res.iterations
         X = np.hstack([path.Q, path.P])
         dl = np.linalg.norm(np.diff(X, axis=0), axis=1)
