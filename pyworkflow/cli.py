@@ -346,15 +346,17 @@ def _print_wall(sc, plan):
         nb = len(PT.block_sites(sc))
         top_c, top_w = PT.film_levels(sc)
         cos = math.cos(math.radians(plan.wall_angle))
+        sides, men = PT.sharp_areas(sc)
+        g = sc.fluid.tension
         print(f"pattern: {what}, depth {p.depth:g}, period {p.period:g} on the lower wall; "
               f"{nb} solid sites within the cutoff of its faces hold mirror images (type "
               f"{WL.SOLID_TYPE}): every face is a mirror wall with the wall's potential, so "
               f"the wall's contact angle")
         print(f"pattern: the film ends at {w.normal} = {top_c:.3g} (Cassie) and {top_w:.3g} "
-              f"(Wenzel); sharp-interface estimates (gamma_lv {sc.fluid.tension:.4g}): barrier "
-              f"slope against the depth 2 gamma |cos theta| = {2 * sc.fluid.tension * abs(cos):.4g}, "
-              f"H_Wenzel - H_Cassie = {sc.fluid.tension * (-2 * p.depth * cos - p.width):.4g} "
-              f"per period (README \"Walls\")")
+              f"(Wenzel); sharp-interface estimates (gamma_lv {sc.fluid.tension:.4g}, the "
+              f"solid's sides {sides:g} per unit depth, the meniscus {men:g}): barrier slope "
+              f"against the depth -gamma cos(theta) x sides = {-g * cos * sides:.4g}, H_Wenzel - "
+              f"H_Cassie = {-g * (p.depth * cos * sides + men):.4g} (README \"Walls\")")
 
 
 def _mirror_walls_only(sc, command):

@@ -319,3 +319,16 @@ def test_grooves_report_draws_the_solid(grooves_paths, tmp_path):
     _, _, f = grooves_paths[3.0]
     files = report(str(f), str(tmp_path))
     assert len(files) >= 3 and all(Path(p).stat().st_size > 10_000 for p in files)
+
+
+def test_sharp_interface_areas_of_the_patterns():
+    """The solid's side area per unit depth and the meniscus area, counted by hand: one
+    groove of width 4 per period 8 in 2D (2 sides, a meniscus of 4), the pillars of width
+    4 (the same gap), a 3D square post of 4 x 4 in an 8 x 8 cell (perimeter 16, 64 - 16)."""
+    from pyworkflow.physics.pattern import sharp_areas
+
+    grooves = S.load(GROOVES)
+    pillars = S.parse(GROOVES.read_text().replace('kind = "grooves"', 'kind = "pillars"'))
+    assert sharp_areas(grooves) == (2.0, 4.0)
+    assert sharp_areas(pillars) == (2.0, 4.0)
+    assert sharp_areas(S.parse(PILLARS_3D)) == (16.0, 48.0)

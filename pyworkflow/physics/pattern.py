@@ -210,6 +210,24 @@ def solid_fraction(scene) -> float:
     return f ** (scene.dimension - 1)
 
 
+def sharp_areas(scene) -> tuple:
+    """(area of the solid's sides per unit depth, area of the Cassie state's meniscus) in
+    the box (lengths^(d-1) per length, length^(d-1)): in the sharp-interface limit the
+    Cassie -> Wenzel barrier grows with the depth as -A_side gamma_lv cos(theta), and
+    H_Wenzel - H_Cassie = -(h A_side cos(theta) + A_meniscus) gamma_lv."""
+    p = of(scene)
+    lat = lateral_axes(scene)
+    P, w = float(p.period), float(p.width)
+    counts = [int(round(scene.box[b] / P)) for b in lat]
+    if p.kind == "grooves":  # two sides per period, along the other lateral axis (3D)
+        extent = float(np.prod([scene.box[b] for b in lat[1:]])) if len(lat) > 1 else 1.0
+        return 2.0 * counts[0] * extent, counts[0] * w * extent
+    if len(lat) == 1:  # 2D pillars: the gaps between them
+        return 2.0 * counts[0], counts[0] * (P - w)
+    n = counts[0] * counts[1]  # 3D square posts: their perimeters, the area around them
+    return 4.0 * w * n, scene.box[lat[0]] * scene.box[lat[1]] - n * w * w
+
+
 def fluid_volume(scene) -> float:
     """The fluid's volume (length^d): the box minus the pattern's solid."""
     p = of(scene)
