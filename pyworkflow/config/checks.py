@@ -223,7 +223,7 @@ def _check_pattern(scene) -> None:
     inside the period, the period dividing the lateral box, the depth leaving room for
     the film and its vapor, the mirror model, a cutoff of fluid between the blocks and two
     of solid in them."""
-    from pyworkflow.physics.pattern import film_levels, lateral_axes
+    from pyworkflow.physics.pattern import film_levels, patterned_axes
 
     p, w, pa = scene.wall.pattern, scene.wall, scene.particles
     _choice(p.kind, "wall.pattern.kind", ("grooves", "pillars"))
@@ -247,7 +247,7 @@ def _check_pattern(scene) -> None:
                          f"{p.period!r}")
     whole(p.period - p.width, "wall.pattern.width", 2 * dx,
           "2 spacings less than the period (the window is centred)")
-    for b in lateral_axes(scene) if p.kind == "pillars" else lateral_axes(scene)[:1]:
+    for b in patterned_axes(scene):
         L = scene.box[b]
         k = L / p.period
         if abs(k - round(k)) > 1e-6 * max(1.0, k):

@@ -41,6 +41,8 @@ import itertools
 
 import numpy as np
 
+from pyworkflow.physics.walls import axis
+
 
 def of(scene):
     """The scene's :class:`pyworkflow.config.scene.Pattern` or None."""
@@ -50,8 +52,6 @@ def of(scene):
 
 def lateral_axes(scene) -> tuple:
     """The lateral axes (u[, v]) of the wall (all axes but the normal, in order)."""
-    from pyworkflow.physics.walls import axis
-
     a = axis(scene)
     return tuple(i for i in range(scene.dimension) if i != a)
 
@@ -66,8 +66,6 @@ def _window(t, period, width):
 def solid_mask(scene, x) -> np.ndarray:
     """(n,) bool: the points ``x`` (n, d) inside the pattern's solid (all False without a
     pattern).  Points below the lower wall (x_a < 0) are mirrored (the images' solid)."""
-    from pyworkflow.physics.walls import axis
-
     p = of(scene)
     x = np.atleast_2d(np.asarray(x, dtype=float))
     if p is None:
@@ -85,7 +83,7 @@ def solid_mask(scene, x) -> np.ndarray:
     return low & inside
 
 
-def _axes(scene) -> tuple:
+def patterned_axes(scene) -> tuple:
     """The lateral axes the pattern varies along: u for grooves, u (and v) for pillars."""
     lat = lateral_axes(scene)
     return lat if of(scene).kind == "pillars" else lat[:1]
@@ -110,13 +108,13 @@ def reflect(scene, x) -> tuple:
     the reflection across the second face (n, d) and its signs (n, d) where two faces are
     equally near (on a convex edge's bisector), NaN rows elsewhere)."""
     p = of(scene)
-    a = _normal(scene)
+    a = axis(scene)
     x = np.atleast_2d(np.asarray(x, dtype=float))
     n = len(x)
     dist = [float(p.depth) - x[:, a]]
     axes = [np.full(n, a)]
     planes = [np.full(n, float(p.depth))]
-    for b in _axes(scene):
+    for b in patterned_axes(scene):
         d, e = _edge_offset(x[:, b], float(p.period), float(p.width))
         dist.append(d)
         axes.append(np.full(n, b))
@@ -163,7 +161,7 @@ def lower_pieces(scene, x) -> list:
     pattern's blocks near the points: [(distance (n,), its gradient (n, d)), ...] of fluid
     points ``x`` (n, d) to each piece (the gradient: the unit vector away from the piece's
     nearest point; the distance to a convex set is C^1 outside it)."""
-    a = _normal(scene)
+    a = axis(scene)
     x = np.atleast_2d(np.asarray(x, dtype=float))
     g0 = np.zeros_like(x)
     g0[:, a] = 1.0
@@ -173,7 +171,7 @@ def lower_pieces(scene, x) -> list:
         return out
     P, w, h = float(p.period), float(p.width), float(p.depth)
     lo = 0.5 * (P - w)
-    axes = _axes(scene)
+    axes = patterned_axes(scene)
     # blocks 0 <= x_a < h times, per patterned axis, the solid's intervals in the periods
     # around the point's: grooves [kP + lo + w, (k + 1)P + lo), pillars [kP + lo, kP + lo + w)
     if p.kind == "grooves":
@@ -234,14 +232,8 @@ def fluid_volume(scene) -> float:
     V = float(np.prod(scene.box))
     if p is None:
         return V
-    lateral = V / scene.box[_normal(scene)]
+    lateral = V / scene.box[axis(scene)]
     return V - lateral * float(p.depth) * solid_fraction(scene)
-
-
-def _normal(scene) -> int:
-    from pyworkflow.physics.walls import axis
-
-    return axis(scene)
 
 
 def film_levels(scene) -> tuple:
@@ -250,7 +242,7 @@ def film_levels(scene) -> tuple:
     (rho_mean V_f = rho_v V_f + (rho_l - rho_v) V_liquid); Cassie fills the box above
     the pattern's top from h, Wenzel fills the grooves first."""
     fl, p = scene.fluid, of(scene)
-    a = _normal(scene)
+    a = axis(scene)
     lateral = float(np.prod(scene.box)) / scene.box[a]
     V_l = (fl.rho_mean - fl.rho_v) * fluid_volume(scene) / (fl.rho_l - fl.rho_v)
     h = float(p.depth)
@@ -266,7 +258,7 @@ def state_field(scene, state: str):
     elsewhere; the top from :func:`film_levels`.  Points in the solid get rho_v (the
     quadrature leaves them out)."""
     fl, p = scene.fluid, of(scene)
-    a = _normal(scene)
+    a = axis(scene)
     cassie, wenzel = film_levels(scene)
     w = fl.width
     h = float(p.depth)
@@ -294,7 +286,7 @@ def blocks_2d(scene) -> list:
     """The pattern's solid in a 2D scene as rectangles (x0, x1, y0, y1) in the box (for
     the pictures)."""
     p = of(scene)
-    a = _normal(scene)
+    a = axis(scene)
     u = lateral_axes(scene)[0]
     P, w, h = float(p.period), float(p.width), float(p.depth)
     lo, hi = 0.5 * (P - w), 0.5 * (P + w)
@@ -312,7 +304,7 @@ def groove_filling(scene, positions, rho) -> float:
     density ``rho`` (N,) is above (rho_v + rho_l)/2: about 0 in the Cassie state, 1 in the
     Wenzel state."""
     fl, p = scene.fluid, of(scene)
-    low = np.asarray(positions)[:, _normal(scene)] < float(p.depth)
+    low = np.asarray(positions)[:, axis(scene)] < float(p.depth)
     mid = 0.5 * (fl.rho_v + fl.rho_l)
     return float(np.mean(np.asarray(rho)[low] > mid))
 
